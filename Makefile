@@ -1,0 +1,32 @@
+# The two commands a new machine needs: `make demo` and `make test`.
+# Both create .venv with pip and install the package with everything it needs.
+PY        ?= python3
+VENV      := .venv
+BIN       := $(VENV)/bin
+STAMP     := $(VENV)/.installed
+SCENARIO  ?= one_car_low_speed
+DEMO_OUT  ?= demo_out
+EXTRAS    := ros,devices,bags,dev
+
+.PHONY: demo test venv bench clean
+
+venv: $(STAMP)
+
+$(STAMP): setup.py package.xml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
+	touch $@
+
+# pytest exits 5 when it collected no test: that is a failure here, as is any other non-zero code.
+test: $(STAMP)
+	$(BIN)/python -m pytest test
+
+demo: $(STAMP)
+	$(BIN)/vbi demo --scenario $(SCENARIO) --out $(DEMO_OUT)
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_solver.py
+
+clean:
+	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info
