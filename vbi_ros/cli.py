@@ -1,0 +1,89 @@
+"""The ``vbi`` command: parses arguments, calls library functions, prints.
+
+    vbi simulate SCENARIO --out DIR     run a scenario file (or a name in config/scenarios)
+    vbi demo [--scenario NAME] [--out DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import List, Optional
+
+
+def _fail(msg: str) -> int:
+    print(f"vbi: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run_scenario_to_dir(scenario: str, out_dir: str, quiet: bool = False) -> dict:
+    """Simulate a scenario and write summary.json, timeseries.csv and PNG figures."""
+    from .model import simulate, write_outputs
+    from .paths import scenario_path
+    from .reports.run_plots import plot_contact_forces, plot_displacements
+
+    run = simulate(scenario_path(scenario))
+    paths = write_outputs(run, out_dir)
+    s = run.summary
+    labels = [f"x = {x:.3f} m" for x in run.points]
+    paths["displacement_png"] = plot_displacements(
+        run.t, run.displacement, labels, os.path.join(out_dir, "displacement.png"),
+        title=f"{run.scenario.name}: displacement at output points", static=s["static_displacement_m"])
+    paths["contact_png"] = plot_contact_forces(run.t, run.result.contact_force,
+                                               os.path.join(out_dir, "contact_forces.png"),
+                                               title=f"{run.scenario.name}: contact forces")
+    if not quiet:
+        print(f"scenario        {run.scenario.name} ({run.scenario.source})")
+        print(f"basis           {s['basis']}, f = " + ", ".join(f"{f:.2f}" for f in s["frequencies_hz"]) + " Hz")
+        print(f"critical speed  v_cr = {s['critical_speed_m_s']:.3f} m/s (l * omega_1 / pi)")
+        for i, (v, sr, mr, mrs) in enumerate(zip(s["initial_speed_m_s"], s["speed_ratio"],
+                                                 s["mass_ratio_structure"], s["mass_ratio_span"])):
+            vtxt = "follower" if v is None else f"v0 = {v:.3f} m/s, speed ratio {sr:.4f}"
+            print(f"vehicle {i}       {vtxt}, mass ratio {mr:.3f} (whole structure), {mrs:.3f} (one span)")
+        for x, p, d in zip(s["points"], s["peak_downward_displacement_m"], s["daf"]):
+            print(f"x = {x:6.3f} m    peak down {1e3 * p:7.4f} mm   DAF {d:6.3f}")
+        print(f"contact lost    {s['contact_lost']} (min contact force {s['min_contact_force_N']:.2f} N)"
+              if s["min_contact_force_N"] is not None else "contact lost    n/a (force loads)")
+        print(f"steps           {s['n_steps']} in {s['solver_wall_time_s']:.2f} s wall "
+              f"({s['real_time_factor']:.1f}x real time)")
+        for k, p in paths.items():
+            print(f"wrote {k:16s} {p}")
+    return paths
+
+
+def cmd_simulate(args) -> int:
+    from .model import ScenarioError
+    try:
+        run_scenario_to_dir(args.scenario, args.out)
+    except (ScenarioError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    print("vbi demo: offline simulation of the thesis's Test 2 (one car, v0 = 1.171 m/s, "
+          "a = -0.07137 m/s^2) on the rig model")
+    return cmd_simulate(argparse.Namespace(scenario=args.scenario, out=args.out))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vbi", description="vbi_ros command line")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="simulate a scenario file")
+    s.add_argument("scenario", help="scenario YAML file, or a name in config/scenarios")
+    s.add_argument("--out", default="out", help="output directory (default: out)")
+    s.set_defaults(func=cmd_simulate)
+    d = sub.add_parser("demo", help="run the demo scenario end to end")
+    d.add_argument("--scenario", default="one_car_low_speed")
+    d.add_argument("--out", default="demo_out")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,17 @@
+"""Physics core: modal bases, vehicles, the Newmark solver, closed forms, metrics.
+
+Plain numpy/scipy; never imports rclpy. Entry points:
+
+* ``simulate(scenario) -> RunResult``  (a scenario path, dict or :class:`Scenario`)
+* ``Simulation``                        (step-by-step API the live predictor drives)
+"""
+from .basis import ModalBasis
+from .scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from .solver import Result, Simulation, SolverSettings
+from .structure import PointSpring, Structure
+from .vehicles import ConstantAcceleration, TabulatedSpeed, Vehicle, VehicleSet
+from .run import RunResult, simulate, write_outputs
+
+__all__ = ["ModalBasis", "Scenario", "ScenarioError", "load_scenario", "parse_scenario", "Result",
+           "Simulation", "SolverSettings", "PointSpring", "Structure", "ConstantAcceleration",
+           "TabulatedSpeed", "Vehicle", "VehicleSet", "RunResult", "simulate", "write_outputs"]

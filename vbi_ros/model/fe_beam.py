@@ -1,0 +1,156 @@
+"""1-D Euler-Bernoulli finite-element beam: cubic Hermite elements, consistent mass.
+
+Two DOFs per node (w, dw/dx). Supports are pinned (w = 0 eliminated) or elastic (a spring
+on w); rotational springs act on the slope DOF at supports; grounded point springs, point
+masses and point dampers are attached at nodes (the mesh always has a node at every
+attachment, support, and requested extra position, so point loads there are exact).
+
+The model gives (a) the modal basis (generalised eigenproblem, mass-normalised) and
+(b) static deflections from the full stiffness matrix, used as the DAF reference.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from .basis import HermiteShapes, ModalBasis, refine_grid
+from .structure import Structure, attachment_positions
+
+
+def element_matrices(h: float, EI: float, rhoA: float):
+    """Stiffness and consistent mass of one element of length h (DOFs w1, t1, w2, t2)."""
+    k = EI / h**3 * np.array([[12, 6 * h, -12, 6 * h],
+                              [6 * h, 4 * h * h, -6 * h, 2 * h * h],
+                              [-12, -6 * h, 12, -6 * h],
+                              [6 * h, 2 * h * h, -6 * h, 4 * h * h]])
+    m = rhoA * h / 420.0 * np.array([[156, 22 * h, 54, -13 * h],
+                                     [22 * h, 4 * h * h, 13 * h, -3 * h * h],
+                                     [54, 13 * h, 156, -22 * h],
+                                     [-13 * h, -3 * h * h, -22 * h, 4 * h * h]])
+    return k, m
+
+
+@dataclasses.dataclass
+class FEBeam:
+    """Assembled FE model of a Structure."""
+
+    structure: Structure
+    nodes: np.ndarray
+    K: np.ndarray          # full (2N x 2N), supports as springs / constraints not applied
+    M: np.ndarray
+    free: np.ndarray       # indices of unconstrained DOFs
+
+    @classmethod
+    def build(cls, structure: Structure, elements_per_span: int = 24,
+              extra_nodes: Sequence[float] = ()) -> "FEBeam":
+        if elements_per_span < 1:
+            raise ValueError("elements_per_span: must be >= 1")
+        supports = structure.support_positions
+        nodes = refine_grid(supports, elements_per_span)
+        extra = [x for x in list(attachment_positions(structure)) + list(extra_nodes)
+                 if 0.0 <= x <= structure.length]
+        if extra:
+            nodes = np.unique(np.concatenate([nodes, extra]))
+            # merge nodes closer than 1e-9 of the span (duplicates from rounding)
+            keep = np.concatenate([[True], np.diff(nodes) > 1e-9 * structure.length])
+            nodes = nodes[keep]
+        n = nodes.size
+        ndof = 2 * n
+        K = np.zeros((ndof, ndof))
+        M = np.zeros((ndof, ndof))
+        for e in range(n - 1):
+            h = nodes[e + 1] - nodes[e]
+            ke, me = element_matrices(h, structure.EI, structure.rhoA)
+            sl = slice(2 * e, 2 * e + 4)
+            K[sl, sl] += ke
+            M[sl, sl] += me
+
+        def node_at(x):
+            i = int(np.argmin(np.abs(nodes - x)))
+            return i
+
+        constrained = []
+        for j, xs in enumerate(supports):
+            i = node_at(xs)
+            interior = 0 < j < len(supports) - 1
+            if interior and structure.support_stiffness is not None:
+                K[2 * i, 2 * i] += structure.support_stiffness
+            else:
+                constrained.append(2 * i)
+            if structure.rotational_stiffness > 0:
+                K[2 * i + 1, 2 * i + 1] += structure.rotational_stiffness
+        for s in structure.point_springs:
+            i = node_at(s.x)
+            K[2 * i, 2 * i] += s.k
+        for x, mass in structure.all_point_masses():
+            M[2 * node_at(x), 2 * node_at(x)] += mass
+        free = np.setdiff1d(np.arange(ndof), constrained)
+        return cls(structure, nodes, K, M, free)
+
+    def modal_basis(self, n_modes: int, zeta=0.0) -> ModalBasis:
+        nfree = self.free.size
+        if not 1 <= n_modes <= nfree:
+            raise ValueError(f"modes: {n_modes} requested, the FE model has {nfree} free DOFs")
+        Kf = self.K[np.ix_(self.free, self.free)]
+        Mf = self.M[np.ix_(self.free, self.free)]
+        lam, vec = scipy.linalg.eigh(Kf, Mf, subset_by_index=[0, n_modes - 1])
+        if np.any(lam <= 0):
+            raise ValueError("structure: a rigid-body or unstable mode was found; "
+                             "check the supports")
+        full = np.zeros((self.K.shape[0], n_modes))
+        full[self.free] = vec
+        W, D = full[0::2].copy(), full[1::2].copy()
+        peak = W[np.argmax(np.abs(W), axis=0), np.arange(n_modes)]
+        sign = np.where(peak < 0, -1.0, 1.0)
+        shapes = HermiteShapes(self.nodes, W * sign, D * sign)
+        return ModalBasis(omega=np.sqrt(lam), zeta=zeta, shapes=shapes,
+                          length=self.structure.length,
+                          point_dampers=tuple(self.structure.all_point_dampers()), source="fe")
+
+    def static_deflection(self, load_positions: Sequence[float], loads: Sequence[float],
+                          points: Sequence[float]) -> np.ndarray:
+        """Upward deflection (m) at ``points`` under downward loads (N) at ``load_positions``.
+
+        Loads off the structure are ignored. Nodes must exist at loads and points for the
+        result to be exact: use :func:`static_deflection` which builds such a mesh.
+        """
+        F = np.zeros(self.K.shape[0])
+        for x, p in zip(load_positions, loads):
+            if 0.0 <= x <= self.structure.length:
+                F[0::2] += -p * _nodal_interp(self.nodes, x)
+        Kf = self.K[np.ix_(self.free, self.free)]
+        u = np.zeros(self.K.shape[0])
+        u[self.free] = scipy.linalg.solve(Kf, F[self.free], assume_a="sym")
+        hs = HermiteShapes(self.nodes, u[0::2, None], u[1::2, None])
+        return hs.evaluate(np.asarray(points, float))[:, 0]
+
+
+def _nodal_interp(nodes: np.ndarray, x: float) -> np.ndarray:
+    """Weights putting a point load at x onto the w DOF of the nearest node (exact when a
+    node sits at x, which the static mesh guarantees)."""
+    w = np.zeros(nodes.size)
+    w[int(np.argmin(np.abs(nodes - x)))] = 1.0
+    return w
+
+
+def static_deflection(structure: Structure, load_positions: Sequence[float],
+                      loads: Sequence[float], points: Sequence[float],
+                      elements_per_span: int = 8) -> np.ndarray:
+    """Static upward deflection (m) at ``points`` for downward point ``loads`` (N).
+
+    Computed from the full stiffness of an FE mesh with nodes at every load and output
+    point: for Euler-Bernoulli beams under point loads this is exact (the deflection is
+    piecewise cubic between loads and supports), independent of any modal truncation.
+    """
+    on = [x for x in load_positions if 0.0 <= x <= structure.length]
+    pts = [x for x in points if 0.0 <= x <= structure.length]
+    fe = FEBeam.build(structure, elements_per_span, extra_nodes=list(on) + list(pts))
+    return fe.static_deflection(load_positions, loads, points)
+
+
+def fe_modal_basis(structure: Structure, n_modes: int, elements_per_span: int = 24,
+                   zeta=0.0) -> ModalBasis:
+    return FEBeam.build(structure, elements_per_span).modal_basis(n_modes, zeta)
