@@ -174,14 +174,16 @@ class Simulation:
         K[:n, :n] = self.Kq
         F = np.zeros(self.M.shape[0])
         active = self.spring & contact
-        for a in np.flatnonzero(active):
-            g = np.concatenate([phi[a], -vs.B[a]])
-            K += vs.axle_k[a] * np.outer(g, g)
-            F[:n] -= vs.axle_f0[a] * phi[a]
-        for a in np.flatnonzero(self.spring & ~contact):
-            F[n:] -= vs.B[a] * vs.axle_f0[a]
-        for a in np.flatnonzero(vs.axle_is_force):
-            F[:n] -= P[a] * phi[a]
+        if np.any(active):
+            G = np.hstack([phi[active], -vs.B[active]])          # (n_active, n + nz)
+            K += G.T @ (vs.axle_k[active, None] * G)
+            F[:n] -= vs.axle_f0[active] @ phi[active]
+        lost = self.spring & ~contact
+        if np.any(lost):
+            F[n:] -= vs.axle_f0[lost] @ vs.B[lost]
+        forces = vs.axle_is_force
+        if np.any(forces):
+            F[:n] -= P[forces] @ phi[forces]
         return K, F, phi
 
     def _acceleration(self, t, x_ref, y, v, contact):
