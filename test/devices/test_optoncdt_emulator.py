@@ -1,0 +1,148 @@
+"""The optoNCDT pty emulator seen from a raw pyserial client (no driver code involved).
+
+Replies and value frames are compared with bytes hand-computed from the manuals' layouts.
+"""
+import os
+import threading
+import time
+
+import pytest
+import serial
+
+from vbi_ros.sim.emulators.optoncdt_pty import OptoNcdtPtyEmulator
+from vbi_ros.devices.source import Status
+
+HEAD = b"+++\rILD1"
+
+
+def _read_for(ser, seconds):
+    out = bytearray()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        out += ser.read(max(1, ser.in_waiting))
+    return bytes(out)
+
+
+def _read_until(ser, marker, timeout=1.0):
+    out = bytearray()
+    end = time.monotonic() + timeout
+    while marker not in out and time.monotonic() < end:
+        out += ser.read(max(1, ser.in_waiting))
+    return bytes(out)
+
+
+def _open(emu, baud=115200):
+    return serial.serial_for_url(emu.port, baudrate=baud, timeout=0.02)
+
+
+def test_protocol_query_and_get_info():
+    with OptoNcdtPtyEmulator(measuring_range=0.05) as emu, _open(emu) as ser:
+        ser.write(b"---R")
+        assert b"---14CI2" in _read_until(ser, b"---14CI2")
+        ser.write(HEAD + b"\x20\x49\x00\x02")                       # GET_INFO
+        raw = _read_until(ser, b"  \r\n")
+        assert raw.startswith(b"ILD1\xa0\x49\x00")
+        assert b"MR: 50" in raw and b"Scanrate: 1500Hz" in raw
+        ser.write(HEAD + b"\x20\x12\x00\x02")                       # no such command
+        assert _read_until(ser, b"  \r\n") == b"ILD1\xe0\x12\x00\x03\x00\x00\x00\x01  \r\n"
+
+
+def test_1401_mode_replies():
+    with OptoNcdtPtyEmulator(protocol="ILD1401") as emu, _open(emu, 38400) as ser:
+        ser.write(b"---R")
+        assert b"---14CI1" in _read_until(ser, b"---14CI1")
+        ser.write(b"+++\rIL\x09\x00")                               # VERSION
+        assert _read_until(ser, b"1.001") == b"IL\x89\x051.001"
+        ser.write(b"+++\rIL\x0e\x01\x07")                           # bad parameter
+        assert _read_until(ser, b"IL\xce") .startswith(b"IL\xce\x01")
+
+
+def test_out_of_range_laser_off_and_forced_status_give_error_codes():
+    # distance far beyond MR -> "too far", 16374 = 0xFF 0x76 as H/L bytes
+    emu = OptoNcdtPtyEmulator(measuring_range=0.05, output_channel="digital",
+                              displacement=lambda t: 0.0 * t + 1.0)
+    with emu, _open(emu) as ser:
+        raw = _read_for(ser, 0.3)
+        assert len(raw) > 0 and raw[:2] == b"\xff\x76"
+        assert set(raw[0::2]) == {0xff} and set(raw[1::2]) == {0x76}
+        emu.displacement = lambda t: 0.0 * t - 1.0                  # too close: 16372
+        time.sleep(0.05)
+        ser.reset_input_buffer()
+        raw = _read_for(ser, 0.1)
+        assert b"\xff\x74\xff\x74" in raw
+        ser.write(HEAD + b"\x20\x86\x00\x02")                       # LASER_OFF -> 16378
+        time.sleep(0.05)
+        ser.reset_input_buffer()
+        raw = _read_for(ser, 0.1)
+        assert b"\xff\x7a\xff\x7a" in raw
+        ser.write(HEAD + b"\x20\x87\x00\x02")                       # LASER_ON
+        emu.force_status = Status.NO_TARGET                         # 16370 = 0xFF 0x72
+        time.sleep(0.05)
+        ser.reset_input_buffer()
+        assert b"\xff\x72\xff\x72" in _read_for(ser, 0.1)
+        truth = emu.truth()
+        assert set(truth.status.tolist()) == {Status.TOO_FAR, Status.TOO_CLOSE,
+                                              Status.LASER_OFF, Status.NO_TARGET}
+
+
+def test_1420_ascii_commands_and_error_values():
+    emu = OptoNcdtPtyEmulator(protocol="ILD1420", measuring_range=0.010,
+                              displacement=lambda t: 0.0 * t + 1.0)
+    with emu, _open(emu, 921600) as ser:
+        ser.write(b"GETINFO\r\n")
+        raw = _read_until(ser, b"->")
+        assert raw.startswith(b"GETINFO\r\n") and b"Measuring range: 10.00mm\r\n" in raw
+        ser.write(b"MEASRATE 3\r\n")
+        assert _read_until(ser, b"->") == b"MEASRATE 3\r\nE232 Wrong parameter\r\n->"
+        ser.write(b"OUTPUT RS422\r\n")
+        raw = _read_until(ser, b"->") + _read_for(ser, 0.1)
+        prefix = b"OUTPUT RS422\r\n->"
+        assert raw.startswith(prefix)
+        assert raw[len(prefix):len(prefix) + 6] == b"\x3e\x7e\xbf" * 2   # 262078: behind MR
+
+
+def test_disconnect_and_reconnect():
+    with OptoNcdtPtyEmulator(output_channel="digital") as emu:
+        ser = _open(emu)
+        assert len(_read_for(ser, 0.05)) > 0
+        emu.disconnect()
+        assert not os.path.exists(emu.port)
+        with pytest.raises((serial.SerialException, OSError)):     # EIO from in_waiting
+            _read_for(ser, 0.2)
+        ser.close()
+        with pytest.raises(serial.SerialException):
+            _open(emu)
+        emu.reconnect()
+        with _open(emu) as ser2:
+            ser2.write(b"---R")
+            assert b"---14CI2" in _read_until(ser2, b"---14CI2")
+        truth = emu.truth()
+        assert not truth.delivered.all() and truth.delivered.any()
+
+
+def test_stop_leaves_no_thread_fd_or_file():
+    fds_before = set(os.listdir("/proc/self/fd"))
+    threads_before = threading.active_count()
+    emu = OptoNcdtPtyEmulator(output_channel="digital").start()
+    port, link_dir = emu.port, os.path.dirname(emu.port)
+    with _open(emu) as ser:
+        _read_for(ser, 0.05)
+    emu.disconnect()
+    emu.reconnect()
+    emu.stop()
+    emu.stop()                                                      # idempotent
+    assert threading.active_count() == threads_before
+    assert set(os.listdir("/proc/self/fd")) == fds_before
+    assert not os.path.lexists(port) and not os.path.exists(link_dir)
+
+
+def test_switch_to_1401_protocol_and_back():
+    with OptoNcdtPtyEmulator() as emu, _open(emu) as ser:
+        ser.write(HEAD + b"\x20\xf2\x00\x02")                       # SET_CIMODE_1401 (p. 67)
+        assert _read_until(ser, b"  \r\n") == b"ILD1\xa0\xf2\x00\x02  \r\n"
+        ser.write(b"---R")
+        assert b"---14CI1" in _read_until(ser, b"---14CI1")
+        ser.write(b"+++\rIL\x11\x00")                               # SET_CIMODE_1402 (p. 42)
+        assert _read_until(ser, b"IL\x91") == b"IL\x91\x00"
+        ser.write(b"---R")
+        assert b"---14CI2" in _read_until(ser, b"---14CI2")
