@@ -1,0 +1,1 @@
+"""Protocol-level device emulators for tests and demos."""
