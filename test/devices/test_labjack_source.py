@@ -242,6 +242,8 @@ def test_noise_is_served_and_delivered_unchanged():
 def test_from_dict_builds_channels_and_names_bad_ones(server):
     src = LabJackAnalogSource.from_dict({
         "host": server.host, "port": server.port, "sample_rate": 100.0,
+        # generous lateness: a loaded CI machine must not skip the tick this test compares
+        "max_lateness_s": 2.0,
         "channels": [
             {"name": "disp", "ain": 0, "kind": "current_loop_displacement",
              "shunt_ohm": R_SHUNT, "measuring_range_m": MR},
@@ -250,6 +252,8 @@ def test_from_dict_builds_channels_and_names_bad_ones(server):
     assert src.channels == ["disp", "speed"]
     with src:
         b = src.read(5, 2.0)
+    assert b.first_index == 0
+    # served()[0] is open()'s probe read; sample 0 is the next read
     r = server.served()[1]
     assert b.values[0, 0] == pytest.approx((r.truth[0] / R_SHUNT - 0.004) * MR / 0.016,
                                            abs=1e-9)
