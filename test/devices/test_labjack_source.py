@@ -255,8 +255,9 @@ def test_from_dict_builds_channels_and_names_bad_ones(server):
     assert b.first_index == 0
     # served()[0] is open()'s probe read; sample 0 is the next read
     r = server.served()[1]
+    # the register holds float32 volts: allow a float32 half-ulp times the conversion gain
     assert b.values[0, 0] == pytest.approx((r.truth[0] / R_SHUNT - 0.004) * MR / 0.016,
-                                           abs=1e-9)
+                                           abs=F32 * 10.0 * MR / (R_SHUNT * 0.016))
     with pytest.raises(ValueError, match=r"labjack.channels\[1\] 'speed'.*range_factor"):
         LabJackAnalogSource.from_dict({
             "host": "h", "sample_rate": 1.0,
