@@ -8,7 +8,7 @@ SCENARIO  ?= one_car_low_speed
 DEMO_OUT  ?= demo_out
 EXTRAS    := ros,devices,bags,dev
 
-.PHONY: demo test venv bench clean
+.PHONY: demo test venv bench clean msgs colcon-check
 
 venv: $(STAMP)
 
@@ -18,11 +18,20 @@ $(STAMP): setup.py package.xml
 	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
 	touch $@
 
+# The vbi_msgs interface package (msg_schemas/), built from the rosidl wheels into the venv;
+# a no-op when it is up to date.
+msgs: $(STAMP)
+	tools/build_msgs.sh $(VENV)
+
 # pytest exits 5 when it collected no test: that is a failure here, as is any other non-zero code.
-test: $(STAMP)
+test: $(STAMP) msgs
 	$(BIN)/python -m pytest test
 
-demo: $(STAMP)
+# The rig PC's workflow: colcon build of vbi_ros and vbi_msgs into a temporary workspace.
+colcon-check: msgs
+	tools/colcon_check.sh $(VENV)
+
+demo: $(STAMP) msgs
 	$(BIN)/vbi demo --scenario $(SCENARIO) --out $(DEMO_OUT)
 
 bench: $(STAMP)
