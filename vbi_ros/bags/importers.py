@@ -1,0 +1,577 @@
+"""``vbi bag import``: the lab's earlier recordings (.mat, .mf4, .csv) as bags of displacement
+blocks (``vbi_msgs/msg/DisplacementBlock``).
+
+Sources
+-------
+* dSPACE ControlDesk ``.mat`` export: a top-level struct whose ``X(1).Data`` is the time vector
+  and whose ``Y(k).Name`` / ``Y(k).Data`` are the signals (``Y(k).XIndex``, when present,
+  selects another ``X``; ``Y(k).Unit`` is used when the map gives no unit). MATLAB v7.3 files
+  (HDF5) are not supported by scipy: re-export as v7.
+* ASAM MDF4 ``.mf4`` (asammdf): channels by name, time from their master channel, absolute
+  start from the file header.
+* ``.csv`` / ``.txt``: a header row of column names; delimiter sniffed unless the map says;
+  ``decimal: ","`` for German-locale files; lines starting with ``comment`` (default ``#``)
+  are skipped; empty cells are missing samples.
+
+Channel map (YAML file or dict)::
+
+    topic: /vbi/displacement        # default
+    frame_id: plate                 # default
+    block_size: 15                  # samples per message; default: about 10 ms of samples
+    time: {source: time, scale: 1.0, offset: 0.0, units: s}   # source optional, see below
+    channels:                       # bag channel name -> where it comes from
+      laser_1: {source: "Model Root/ILD1/Out1", scale: 1.0, offset: 0.0, units: mm,
+                position: 0.55}
+      laser_2: {source: ILD2, units: mm}
+    csv: {delimiter: ";", decimal: ",", comment: "#"}
+    variable: Measurement1          # .mat: which top-level struct (when there are several)
+
+A value in SI is ``(raw * scale + offset) * factor(units)``: ``units`` are those of
+``raw * scale + offset`` (e.g. volts -> mm with ``scale: 2.5, units: mm``) and default to the
+source's unit or, without one, to metres. ``position`` (m along the track) fills
+``positions``; NaN when absent. Non-finite source samples become NaN with status DROPOUT.
+
+Time base: the source time vector (seconds after scale/offset/units) plus ``t0_ns``: the
+argument when given, else the MDF header start time, else 0 (stamps then equal the source
+time). A block's ``header.stamp`` is the time of its first sample; its log time that of its
+last sample (when it would have been published). A block never spans a gap: where a sample
+interval differs from the median one by more than ``gap_tolerance`` (relative, default 1e-3)
+a new block starts, so ``stamp + k * sample_period`` reproduces every source time within
+``gap_tolerance * sample_period * block_size`` (plus 1 ns rounding).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import math
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
+
+import numpy as np
+import yaml
+
+from .errors import ImportFormatError
+from .provenance import Provenance
+from .types import DISPLACEMENT_BLOCK, load_typestore, require_type
+
+UNIT_FACTORS = {
+    # length
+    "m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6,
+    "nm": 1e-9, "in": 0.0254, "inch": 0.0254,
+    # velocity
+    "m/s": 1.0, "mm/s": 1e-3, "cm/s": 1e-2, "km/h": 1 / 3.6,
+    # time
+    "s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6, "ns": 1e-9,
+    "min": 60.0, "h": 3600.0,
+    # dimensionless / already SI
+    "": 1.0, "1": 1.0, "-": 1.0, "none": 1.0, "si": 1.0,
+}
+DROPOUT = 9       # vbi_ros.devices.source.Status.DROPOUT == DisplacementBlock.DROPOUT
+OK = 0
+
+
+def unit_factor(units: Optional[str]) -> float:
+    key = (units or "").strip().strip("[]").strip()
+    if key in UNIT_FACTORS:
+        return UNIT_FACTORS[key]
+    if key.lower() in UNIT_FACTORS:
+        return UNIT_FACTORS[key.lower()]
+    raise ImportFormatError(f"unknown unit {units!r}; known: "
+                            f"{', '.join(sorted(k for k in UNIT_FACTORS if k))}")
+
+
+@dataclasses.dataclass
+class ChannelSpec:
+    sensor: str
+    source: str
+    scale: float = 1.0
+    offset: float = 0.0
+    units: Optional[str] = None
+    position: Optional[float] = None
+
+
+@dataclasses.dataclass
+class TimeSpec:
+    source: Optional[str] = None
+    scale: float = 1.0
+    offset: float = 0.0
+    units: str = "s"
+
+
+@dataclasses.dataclass
+class ChannelMap:
+    channels: List[ChannelSpec]
+    time: TimeSpec = dataclasses.field(default_factory=TimeSpec)
+    topic: str = "/vbi/displacement"
+    frame_id: str = "plate"
+    block_size: Optional[int] = None
+    csv: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    variable: Optional[str] = None
+    raw: Dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+_CHANNEL_KEYS = {"source", "scale", "offset", "units", "position", "sensor"}
+
+
+def load_channel_map(spec: Union[str, Path, Mapping[str, Any], ChannelMap]) -> ChannelMap:
+    """A :class:`ChannelMap` from a YAML file path, a YAML string or a mapping."""
+    if isinstance(spec, ChannelMap):
+        return spec
+    if isinstance(spec, (str, Path)) and Path(spec).is_file():
+        data = yaml.safe_load(Path(spec).read_text("utf8"))
+    elif isinstance(spec, str):
+        data = yaml.safe_load(spec)
+    else:
+        data = dict(spec)
+    if not isinstance(data, Mapping) or not data.get("channels"):
+        raise ImportFormatError("channel map: needs a 'channels' mapping (sensor -> source)")
+    chans = data["channels"]
+    items = chans.items() if isinstance(chans, Mapping) else \
+        [(c.get("sensor"), c) for c in chans]
+    channels = []
+    for sensor, c in items:
+        if isinstance(c, str):
+            c = {"source": c}
+        if not sensor or not isinstance(c, Mapping) or "source" not in c:
+            raise ImportFormatError(f"channel map: channel {sensor!r} needs a 'source'")
+        unknown = set(c) - _CHANNEL_KEYS
+        if unknown:
+            raise ImportFormatError(f"channel map: channel {sensor!r} has unknown keys "
+                                    f"{sorted(unknown)}")
+        channels.append(ChannelSpec(
+            sensor=str(sensor), source=str(c["source"]), scale=float(c.get("scale", 1.0)),
+            offset=float(c.get("offset", 0.0)), units=c.get("units"),
+            position=None if c.get("position") is None else float(c["position"])))
+    if len({c.sensor for c in channels}) != len(channels):
+        raise ImportFormatError("channel map: duplicate sensor names")
+    t = data.get("time") or {}
+    if isinstance(t, str):
+        t = {"source": t}
+    tspec = TimeSpec(source=t.get("source"), scale=float(t.get("scale", 1.0)),
+                     offset=float(t.get("offset", 0.0)), units=str(t.get("units", "s")))
+    unit_factor(tspec.units)
+    for c in channels:
+        if c.units is not None:
+            unit_factor(c.units)
+    bs = data.get("block_size")
+    return ChannelMap(channels=channels, time=tspec,
+                      topic=str(data.get("topic", "/vbi/displacement")),
+                      frame_id=str(data.get("frame_id", "plate")),
+                      block_size=None if bs is None else int(bs),
+                      csv=dict(data.get("csv") or {}), variable=data.get("variable"),
+                      raw=_plain_map(data))
+
+
+def _plain_map(data: Mapping[str, Any]) -> Dict[str, Any]:
+    return yaml.safe_load(yaml.safe_dump(dict(data)))
+
+
+# ---------------------------------------------------------------------------------------------
+# sources
+
+
+@dataclasses.dataclass
+class SourceData:
+    """Signals of a recording on one time base (seconds, as stored in the file)."""
+    kind: str
+    path: Path
+    time: np.ndarray
+    signals: Dict[str, np.ndarray]
+    units: Dict[str, str]
+    start_time_ns: Optional[int] = None
+    time_name: str = "time"
+
+
+def _norm(name: str) -> str:
+    return name.replace('"', "").replace("'", "").strip().lower()
+
+
+def match_name(wanted: str, available: Sequence[str], what: str = "signal") -> str:
+    """Find ``wanted`` among ``available``: exactly, then ignoring case and quotes, then as the
+    unique one whose last path component (after '/' or '.') or suffix matches."""
+    if wanted in available:
+        return wanted
+    w = _norm(wanted)
+    found = [a for a in available if _norm(a) == w]
+    if not found:
+        found = [a for a in available
+                 if _norm(a).replace(".", "/").split("/")[-1] == w.replace(".", "/")
+                 .split("/")[-1] or _norm(a).endswith("/" + w)]
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ImportFormatError(f"{what} {wanted!r} not found; available: {list(available)}")
+    raise ImportFormatError(f"{what} {wanted!r} is ambiguous: {found}")
+
+
+def _as_list(value) -> list:
+    if isinstance(value, np.ndarray):
+        return list(value.ravel())
+    return [value]
+
+
+def read_controldesk_mat(path: Union[str, Path], variable: Optional[str] = None) -> SourceData:
+    """Read a ControlDesk .mat export (X/Y struct layout, see the module docstring)."""
+    from scipy.io import loadmat
+    path = Path(path)
+    try:
+        data = loadmat(str(path), squeeze_me=True, struct_as_record=False)
+    except NotImplementedError as exc:
+        raise ImportFormatError(f"{path}: MATLAB v7.3 (HDF5) files cannot be read; re-export "
+                                "the measurement as MAT v7") from exc
+    except (ValueError, OSError, TypeError) as exc:
+        raise ImportFormatError(f"{path}: not a readable .mat file ({exc})") from exc
+    structs = {k: v for k, v in data.items() if not k.startswith("__") and
+               hasattr(v, "X") and hasattr(v, "Y")}
+    if not structs:
+        raise ImportFormatError(f"{path}: no struct with X and Y fields (ControlDesk export "
+                                f"layout); variables: {[k for k in data if not k.startswith('__')]}")
+    if variable is not None:
+        if variable not in structs:
+            raise ImportFormatError(f"{path}: no X/Y struct named {variable!r}; found "
+                                    f"{sorted(structs)}")
+        rec = structs[variable]
+    elif len(structs) == 1:
+        rec = next(iter(structs.values()))
+    else:
+        raise ImportFormatError(f"{path}: several X/Y structs {sorted(structs)}; set "
+                                "'variable' in the channel map")
+    xs = _as_list(rec.X)
+    ys = _as_list(rec.Y)
+    if not xs or not hasattr(xs[0], "Data"):
+        raise ImportFormatError(f"{path}: X(1).Data (the time vector) is missing")
+    times = [np.asarray(x.Data, dtype=float).ravel() for x in xs]
+    signals: Dict[str, np.ndarray] = {}
+    units: Dict[str, str] = {}
+    for k, y in enumerate(ys):
+        if not hasattr(y, "Name") or not hasattr(y, "Data"):
+            raise ImportFormatError(f"{path}: Y({k + 1}) lacks Name or Data")
+        xi = int(getattr(y, "XIndex", 1) or 1) - 1
+        arr = np.asarray(y.Data, dtype=float).ravel()
+        if xi != 0:
+            if xi >= len(times) or len(times[xi]) != len(times[0]) or \
+                    not np.allclose(times[xi], times[0], rtol=0, atol=1e-12):
+                raise ImportFormatError(f"{path}: signal {y.Name!r} uses another time base "
+                                        f"X({xi + 1}); only X(1) is supported")
+        if len(arr) != len(times[0]):
+            raise ImportFormatError(f"{path}: signal {y.Name!r} has {len(arr)} samples, the "
+                                    f"time vector {len(times[0])}")
+        name = str(y.Name)
+        signals[name] = arr
+        unit = getattr(y, "Unit", "")
+        units[name] = unit if isinstance(unit, str) else ""
+    tname = str(getattr(xs[0], "Name", "time") or "time")
+    return SourceData(kind="controldesk-mat", path=path, time=times[0], signals=signals,
+                      units=units, time_name=tname)
+
+
+def read_mdf4(path: Union[str, Path], names: Sequence[str]) -> SourceData:
+    """Read the channels ``names`` (matched with :func:`match_name`) of an ASAM MDF4 file."""
+    from asammdf import MDF
+    path = Path(path)
+    try:
+        mdf = MDF(str(path))
+    except Exception as exc:  # noqa: BLE001 - asammdf raises many types for a bad file
+        raise ImportFormatError(f"{path}: not a readable MDF file ({exc})") from exc
+    try:
+        available = [n for n in mdf.channels_db]
+        signals: Dict[str, np.ndarray] = {}
+        units: Dict[str, str] = {}
+        time_vec: Optional[np.ndarray] = None
+        time_of = ""
+        for wanted in names:
+            name = match_name(wanted, available, "MDF channel")
+            occurrences = mdf.channels_db[name]
+            if len(occurrences) > 1:
+                raise ImportFormatError(f"{path}: channel {name!r} occurs in {len(occurrences)}"
+                                        " groups; rename it or export one group")
+            sig = mdf.get(name)
+            ts = np.asarray(sig.timestamps, dtype=float)
+            if time_vec is None:
+                time_vec, time_of = ts, name
+            elif len(ts) != len(time_vec) or not np.allclose(ts, time_vec, rtol=0, atol=1e-9):
+                raise ImportFormatError(f"{path}: channels {time_of!r} and {name!r} have "
+                                        "different time bases; resample them to one raster")
+            signals[name] = np.asarray(sig.samples, dtype=float)
+            units[name] = sig.unit or ""
+        start_ns = _datetime_ns(mdf.header.start_time)
+    finally:
+        mdf.close()
+    return SourceData(kind="mdf4", path=path, time=time_vec if time_vec is not None else
+                      np.zeros(0), signals=signals, units=units, start_time_ns=start_ns,
+                      time_name="master")
+
+
+def _datetime_ns(when) -> Optional[int]:
+    """Nanoseconds since the epoch of a datetime (naive = UTC), exact to the microsecond."""
+    if when is None:
+        return None
+    import datetime as _dt
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=_dt.timezone.utc)
+    delta = when - _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
+    return (delta.days * 86400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
+
+
+def _to_float(cell: str, decimal: str) -> float:
+    cell = cell.strip()
+    if not cell:
+        return math.nan
+    if decimal != ".":
+        cell = cell.replace(decimal, ".")
+    return float(cell)
+
+
+def read_csv(path: Union[str, Path], options: Optional[Mapping[str, Any]] = None) -> SourceData:
+    """Read a CSV file (header row of names; see the module docstring for the options).
+    The time column is chosen later from the channel map; all columns are read."""
+    path = Path(path)
+    opts = dict(options or {})
+    comment = opts.get("comment", "#")
+    decimal = opts.get("decimal", ".")
+    text = path.read_text(opts.get("encoding", "utf-8-sig"))
+    lines = [ln for ln in text.splitlines() if ln.strip() and
+             not (comment and ln.lstrip().startswith(comment))]
+    if not lines:
+        raise ImportFormatError(f"{path}: empty CSV file")
+    delimiter = opts.get("delimiter")
+    if not delimiter:
+        try:
+            delimiter = csv.Sniffer().sniff("\n".join(lines[:20]), delimiters=",;\t ").delimiter
+        except csv.Error:
+            delimiter = ","
+    rows = list(csv.reader(io.StringIO("\n".join(lines)), delimiter=delimiter))
+    header = [h.strip() for h in rows[0]]
+    if len(set(header)) != len(header):
+        raise ImportFormatError(f"{path}: duplicate column names in {header}")
+    body = rows[1:]
+    cols: Dict[str, list] = {h: [] for h in header}
+    for lineno, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise ImportFormatError(f"{path}: data row {lineno} has {len(row)} cells, the "
+                                    f"header {len(header)}")
+        for h, cell in zip(header, row):
+            try:
+                cols[h].append(_to_float(cell, decimal))
+            except ValueError:
+                raise ImportFormatError(f"{path}: data row {lineno}, column {h!r}: {cell!r} "
+                                        "is not a number") from None
+    signals = {h: np.asarray(v, dtype=float) for h, v in cols.items()}
+    return SourceData(kind="csv", path=path, time=np.zeros(0), signals=signals,
+                      units={h: "" for h in header}, time_name="")
+
+
+def read_source(path: Union[str, Path], channel_map: ChannelMap,
+                fmt: Optional[str] = None) -> SourceData:
+    """Read a source file in the format given by ``fmt`` or its extension."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImportFormatError(f"{path}: no such file")
+    fmt = (fmt or path.suffix.lstrip(".")).lower()
+    if fmt == "mat":
+        return read_controldesk_mat(path, channel_map.variable)
+    if fmt in ("mf4", "mdf", "mdf4"):
+        return read_mdf4(path, [c.source for c in channel_map.channels])
+    if fmt in ("csv", "txt", "tsv"):
+        data = read_csv(path, channel_map.csv)
+        names = list(data.signals)
+        if channel_map.time.source:
+            tname = match_name(channel_map.time.source, names, "time column")
+        else:
+            cands = [n for n in names if _norm(n) in ("time", "t", "time_s", "t_s", "zeit")]
+            tname = cands[0] if cands else names[0]
+        data.time = data.signals.pop(tname)
+        data.units.pop(tname, None)
+        data.time_name = tname
+        return data
+    raise ImportFormatError(f"{path}: unknown format {fmt!r} (use .mat, .mf4 or .csv)")
+
+
+# ---------------------------------------------------------------------------------------------
+# building the messages
+
+
+def default_message(typestore, msgtype: str):
+    """An instance of ``msgtype`` with every field at its zero value."""
+    cls = typestore.types[msgtype]
+    kwargs = {}
+    for name, (node, spec) in typestore.fielddefs[msgtype][1]:
+        kwargs[name] = _default_value(typestore, node, spec)
+    return cls(**kwargs)
+
+
+_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
+           "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
+           "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64, "float32": np.float32,
+           "float64": np.float64}
+
+
+def _default_value(typestore, node: int, spec):
+    if node == 1:
+        t = spec[0]
+        return "" if t in ("string", "wstring") else (False if t == "bool" else
+                                                       (0.0 if t.startswith("float") else 0))
+    if node == 2:
+        return default_message(typestore, spec)
+    (subnode, subspec), length = spec
+    if subnode == 1 and subspec[0] in _DTYPES:
+        return np.zeros(length if node == 3 else 0, dtype=_DTYPES[subspec[0]])
+    return [_default_value(typestore, subnode, subspec) for _ in range(length if node == 3
+                                                                        else 0)]
+
+
+@dataclasses.dataclass
+class ImportResult:
+    bag_dir: Path
+    source: Path
+    kind: str
+    topic: str
+    msgtype: str
+    channels: List[str]
+    n_samples: int
+    n_blocks: int
+    sample_period: float
+    t0_ns: int
+    t0_origin: str
+    gaps: int
+    dropouts: int
+
+
+_REQUIRED_FIELDS = ("header", "sample_period", "channel_names", "displacement")
+
+
+def _time_and_values(data: SourceData, cmap: ChannelMap):
+    tspec = cmap.time
+    t = (np.asarray(data.time, dtype=float) * tspec.scale + tspec.offset) * \
+        unit_factor(tspec.units)
+    n = len(t)
+    if n < 2:
+        raise ImportFormatError(f"{data.path}: fewer than 2 samples")
+    if not np.all(np.isfinite(t)):
+        raise ImportFormatError(f"{data.path}: the time vector has non-finite values")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0))
+        raise ImportFormatError(f"{data.path}: time is not strictly increasing at sample "
+                                f"{i + 1} ({t[i]!r} -> {t[i + 1]!r})")
+    values = np.empty((n, len(cmap.channels)))
+    names = list(data.signals)
+    for j, c in enumerate(cmap.channels):
+        src = match_name(c.source, names)
+        units = c.units if c.units is not None else (data.units.get(src) or "m")
+        raw = data.signals[src]
+        if len(raw) != n:
+            raise ImportFormatError(f"{data.path}: {src!r} has {len(raw)} samples, time {n}")
+        values[:, j] = (raw * c.scale + c.offset) * unit_factor(units)
+    return t, values
+
+
+def block_bounds(t: np.ndarray, block_size: int, gap_tolerance: float) -> List[tuple]:
+    """``[(start, stop), ...]`` blocks of at most ``block_size`` samples that never span an
+    interval differing from the median one by more than ``gap_tolerance`` (relative)."""
+    d = np.diff(t)
+    dt = float(np.median(d))
+    breaks = np.flatnonzero(np.abs(d - dt) > gap_tolerance * dt) + 1
+    bounds = []
+    start = 0
+    for stop in list(breaks) + [len(t)]:
+        for s in range(start, stop, block_size):
+            bounds.append((s, min(s + block_size, stop)))
+        start = stop
+    return bounds
+
+
+def import_recording(source: Union[str, Path], bag_dir: Union[str, Path],
+                     channel_map: Union[str, Path, Mapping[str, Any], ChannelMap], *,
+                     typestore=None, fmt: Optional[str] = None, t0_ns: Optional[int] = None,
+                     block_size: Optional[int] = None, gap_tolerance: float = 1e-3,
+                     compression: str = "zstd",
+                     provenance: Optional[Provenance] = None) -> ImportResult:
+    """Convert one source recording into a new bag at ``bag_dir``; see the module docstring."""
+    from .writer import BagWriter
+    cmap = load_channel_map(channel_map)
+    store = typestore if typestore is not None else load_typestore()
+    require_type(store, DISPLACEMENT_BLOCK, purpose="to import recordings")
+    field_names = {n for n, _ in store.fielddefs[DISPLACEMENT_BLOCK][1]}
+    missing = [f for f in _REQUIRED_FIELDS if f not in field_names]
+    if missing:
+        raise ImportFormatError(f"{DISPLACEMENT_BLOCK} as registered lacks fields {missing}")
+    src = Path(source)
+    data = read_source(src, cmap, fmt)
+    t, values = _time_and_values(data, cmap)
+    if t0_ns is not None:
+        t0, origin = int(t0_ns), "argument"
+    elif data.start_time_ns is not None:
+        t0, origin = int(data.start_time_ns), "file start time"
+    else:
+        t0, origin = 0, "zero (source time only)"
+    stamps = t0 + np.round(t * 1e9).astype(np.int64)
+    if stamps[0] < 0:
+        raise ImportFormatError(f"{src}: time starts at {t[0]} s, before the epoch with t0_ns="
+                                f"{t0}; pass t0_ns so that all stamps are >= 0")
+    dt = float(np.median(np.diff(t)))
+    bs = block_size or cmap.block_size or max(1, int(round(0.01 / dt)))
+    bounds = block_bounds(t, bs, gap_tolerance)
+    status = np.where(np.isfinite(values), OK, DROPOUT).astype(np.uint8)
+    values = np.where(np.isfinite(values), values, np.nan)
+    positions = np.array([np.nan if c.position is None else c.position
+                          for c in cmap.channels], dtype=float)
+    sensors = [c.sensor for c in cmap.channels]
+
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()
+    prov = provenance or Provenance()
+    prov = prov.with_start(time.time_ns(), import_source=str(src.resolve()),
+                           import_format=data.kind)
+    prov.extra_records["vbi_ros.import"] = {
+        "source": str(src.resolve()), "source_sha256": digest, "format": data.kind,
+        "time_signal": data.time_name, "t0_ns": str(t0), "t0_origin": origin,
+        "channel_map": yaml.safe_dump(cmap.raw, sort_keys=False),
+        "gap_tolerance": repr(gap_tolerance), "block_size": str(bs)}
+
+    Time = store.types["builtin_interfaces/msg/Time"]
+    Header = store.types["std_msgs/msg/Header"]
+    gaps = int(np.sum(np.abs(np.diff(t) - dt) > gap_tolerance * dt))
+    with BagWriter(bag_dir, typestore=store, compression=compression, provenance=prov,
+                   fsync="close") as bag:
+        bag.add_topic(cmap.topic, DISPLACEMENT_BLOCK)
+        for seq, (a, b) in enumerate(bounds):
+            n = b - a
+            msg = default_message(store, DISPLACEMENT_BLOCK)
+            stamp = int(stamps[a])
+            msg.header = Header(stamp=Time(sec=stamp // 1_000_000_000,
+                                           nanosec=stamp % 1_000_000_000),
+                                frame_id=cmap.frame_id)
+            msg.sample_period = dt
+            msg.channel_names = list(sensors)
+            msg.displacement = np.ascontiguousarray(values[a:b]).ravel()
+            _set(msg, field_names, "sequence", seq)
+            _set(msg, field_names, "first_sample_index", a)
+            _set(msg, field_names, "n_samples", n)
+            _set(msg, field_names, "positions", positions.copy())
+            _set(msg, field_names, "status", np.ascontiguousarray(status[a:b]).ravel())
+            bag.write(cmap.topic, store.serialize_cdr(msg, DISPLACEMENT_BLOCK),
+                      int(stamps[b - 1]))
+    return ImportResult(bag_dir=Path(bag_dir), source=src, kind=data.kind, topic=cmap.topic,
+                        msgtype=DISPLACEMENT_BLOCK, channels=sensors, n_samples=len(t),
+                        n_blocks=len(bounds), sample_period=dt, t0_ns=t0, t0_origin=origin,
+                        gaps=gaps, dropouts=int((status != OK).sum()))
+
+
+def _set(msg, fields, name: str, value) -> None:
+    if name in fields:
+        setattr(msg, name, value)
+
+
+def format_import(result: ImportResult) -> str:
+    return "\n".join([
+        f"Imported {result.source} ({result.kind}) -> {result.bag_dir}",
+        f"  topic {result.topic} ({result.msgtype}): {result.n_blocks} blocks, "
+        f"{result.n_samples} samples x {len(result.channels)} channels "
+        f"({', '.join(result.channels)})",
+        f"  sample period {result.sample_period:.9g} s ({1 / result.sample_period:.6g} Hz), "
+        f"{result.gaps} gap(s), {result.dropouts} missing sample(s)",
+        f"  t0 = {result.t0_ns} ns ({result.t0_origin})",
+    ])

@@ -1,0 +1,309 @@
+"""rosbag2 ``metadata.yaml`` (version 9) and QoS profiles, written and read without rosbag2.
+
+Layout of the file (rosbag2 Jazzy, metadata version 9)::
+
+    rosbag2_bagfile_information:
+      version: 9
+      storage_identifier: mcap
+      duration: {nanoseconds: N}                  # last - first message log time
+      starting_time: {nanoseconds_since_epoch: N} # first message log time
+      message_count: N
+      topics_with_message_count:
+        - topic_metadata: {name, type, serialization_format: cdr,
+                           offered_qos_profiles: [ {history, depth, reliability, ...} ],
+                           type_description_hash: RIHS01_...}
+          message_count: N
+      compression_format: ''                      # '' : chunk compression is inside the .mcap
+      compression_mode: ''
+      relative_file_paths: [name_0.mcap, ...]
+      files: [ {path, starting_time, duration, message_count} ]
+      custom_data: {key: value}                   # strings only
+      ros_distro: jazzy
+
+The same mapping without the ``rosbag2_bagfile_information`` key is what rosbag2's MCAP
+storage plugin stores in each .mcap as the metadata record ``rosbag2`` /
+``serialized_metadata``; :func:`serialized_metadata` produces that text.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
+
+import functools
+
+import yaml
+
+from .errors import BagFormatError
+
+# libyaml when PyYAML was built with it (much faster on the QoS strings of every channel)
+_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def _load(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)
+
+
+def _dump(data: Any) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
+
+METADATA_FILE = "metadata.yaml"
+METADATA_VERSION = 9
+STORAGE_IDENTIFIER = "mcap"
+ROS_DISTRO = os.environ.get("ROS_DISTRO") or "jazzy"
+
+# Fields rosbag2 requires in metadata.yaml for version 9, from rosbag2_storage's
+# include/rosbag2_storage/yaml.hpp (YAML::convert<BagMetadata>::decode and the converters of
+# TopicInformation / TopicMetadata / FileInformation it calls; a missing key there throws):
+REQUIRED_BAG_FIELDS = (
+    "version", "storage_identifier", "duration", "starting_time", "message_count",
+    "topics_with_message_count", "relative_file_paths",
+    "compression_format", "compression_mode",   # version >= 3
+    "files",                                    # version >= 5
+    "custom_data",                              # version >= 6
+    "ros_distro",                               # version >= 8
+)
+REQUIRED_TOPIC_FIELDS = ("topic_metadata", "message_count")
+REQUIRED_TOPIC_METADATA_FIELDS = (
+    "name", "type", "serialization_format",
+    "offered_qos_profiles",                     # version >= 4 (a list of profiles in 9)
+    "type_description_hash",                    # version >= 7
+)
+REQUIRED_FILE_FIELDS = ("path", "starting_time", "duration", "message_count")
+REQUIRED_QOS_FIELDS = (
+    "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
+    "liveliness_lease_duration", "avoid_ros_namespace_conventions",
+)
+
+# ---------------------------------------------------------------------------------------------
+# QoS profiles (the version-9 spelling: lower-case policy names, durations as sec/nsec)
+
+_HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+_RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
+_DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
+_LIVELINESS = ("system_default", "automatic", "manual_by_node", "manual_by_topic", "unknown",
+               "best_available")
+
+
+def _duration(value: Any) -> Dict[str, int]:
+    if value is None:
+        return {"sec": 0, "nsec": 0}
+    if isinstance(value, Mapping):
+        return {"sec": int(value["sec"]), "nsec": int(value["nsec"])}
+    if hasattr(value, "nanoseconds"):           # rclpy.duration.Duration
+        value = int(value.nanoseconds)
+    if hasattr(value, "sec") and hasattr(value, "nsec"):   # rosbags QosTime
+        return {"sec": int(value.sec), "nsec": int(value.nsec)}
+    if isinstance(value, tuple):
+        return {"sec": int(value[0]), "nsec": int(value[1])}
+    ns = int(value)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _policy(value: Any, allowed: Sequence[str], what: str) -> str:
+    if hasattr(value, "name"):                  # an enum (rclpy or rosbags)
+        value = value.name
+    elif isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(allowed):
+        return allowed[value]                   # metadata version <= 8: rmw enum values
+    name = str(value).lower()
+    if name not in allowed:
+        raise ValueError(f"unknown {what} QoS policy {value!r}; expected one of {allowed}")
+    return name
+
+
+def qos_profile(history: Any = "keep_last", depth: int = 10, reliability: Any = "reliable",
+                durability: Any = "volatile", deadline: Any = None, lifespan: Any = None,
+                liveliness: Any = "system_default", liveliness_lease_duration: Any = None,
+                avoid_ros_namespace_conventions: bool = False) -> Dict[str, Any]:
+    """One offered QoS profile in the metadata-v9 form. The defaults (reliable, volatile,
+    keep last 10) replay compatibly to both reliable and best-effort subscribers."""
+    return {
+        "history": _policy(history, _HISTORY, "history"),
+        "depth": int(depth),
+        "reliability": _policy(reliability, _RELIABILITY, "reliability"),
+        "durability": _policy(durability, _DURABILITY, "durability"),
+        "deadline": _duration(deadline),
+        "lifespan": _duration(lifespan),
+        "liveliness": _policy(liveliness, _LIVELINESS, "liveliness"),
+        "liveliness_lease_duration": _duration(liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }
+
+
+def _one_qos(item: Any) -> Dict[str, Any]:
+    if isinstance(item, Mapping):
+        return qos_profile(**{k: item[k] for k in REQUIRED_QOS_FIELDS if k in item})
+    # rosbags.interfaces.Qos or an rclpy QoSProfile (duck-typed; rclpy is not imported here)
+    return qos_profile(**{k: getattr(item, k) for k in REQUIRED_QOS_FIELDS if hasattr(item, k)})
+
+
+def normalize_qos(qos: Any) -> List[Dict[str, Any]]:
+    """A list of v9 profiles from None (one default profile), a profile, or a list of them.
+
+    A profile may be a mapping, a ``rosbags.interfaces.Qos`` or an rclpy ``QoSProfile`` (for
+    example ``TopicEndpointInfo.qos_profile`` from ``get_publishers_info_by_topic``).
+    """
+    if qos is None:
+        return [qos_profile()]
+    if isinstance(qos, Mapping) or not isinstance(qos, Iterable) or isinstance(qos, str):
+        qos = [qos]
+    return [_one_qos(item) for item in qos]
+
+
+def qos_yaml(profiles: List[Dict[str, Any]]) -> str:
+    """The ``offered_qos_profiles`` string of an MCAP channel (YAML of the v9 profile list)."""
+    return _dump(profiles).strip()
+
+
+def parse_qos_yaml(text: str) -> List[Dict[str, Any]]:
+    """The profile list of an ``offered_qos_profiles`` string (v9 names or v8 numbers)."""
+    return copy.deepcopy(_parse_qos_cached(text))
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_qos_cached(text: str) -> List[Dict[str, Any]]:
+    if not text:
+        return []
+    data = _load(text)
+    if isinstance(data, str):                   # older bags double-encode the list
+        data = _load(data)
+    return [_one_qos(item) for item in (data or [])]
+
+
+# ---------------------------------------------------------------------------------------------
+# metadata.yaml
+
+@dataclasses.dataclass
+class TopicEntry:
+    name: str
+    msgtype: str
+    type_hash: str
+    qos: List[Dict[str, Any]]
+    message_count: int = 0
+    serialization_format: str = "cdr"
+
+
+@dataclasses.dataclass
+class FileEntry:
+    path: str                   # file name, relative to the bag directory
+    message_count: int = 0
+    start_ns: Optional[int] = None
+    end_ns: Optional[int] = None
+
+    @property
+    def duration_ns(self) -> int:
+        return 0 if self.start_ns is None else self.end_ns - self.start_ns
+
+
+def build_metadata(files: Sequence[FileEntry], topics: Sequence[TopicEntry],
+                   custom_data: Optional[Mapping[str, str]] = None) -> Dict[str, Any]:
+    """The mapping under ``rosbag2_bagfile_information`` (see the module docstring)."""
+    starts = [f.start_ns for f in files if f.start_ns is not None]
+    ends = [f.end_ns for f in files if f.end_ns is not None]
+    start = min(starts) if starts else 0
+    duration = (max(ends) - start) if starts else 0
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": STORAGE_IDENTIFIER,
+        "duration": {"nanoseconds": int(duration)},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": int(sum(f.message_count for f in files)),
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": t.name,
+                    "type": t.msgtype,
+                    "serialization_format": t.serialization_format,
+                    "offered_qos_profiles": t.qos,
+                    "type_description_hash": t.type_hash,
+                },
+                "message_count": int(t.message_count),
+            }
+            for t in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [f.path for f in files],
+        "files": [
+            {
+                "path": f.path,
+                "starting_time": {"nanoseconds_since_epoch": int(f.start_ns or 0)},
+                "duration": {"nanoseconds": int(f.duration_ns)},
+                "message_count": int(f.message_count),
+            }
+            for f in files
+        ],
+        "custom_data": {str(k): str(v) for k, v in (custom_data or {}).items()},
+        "ros_distro": ROS_DISTRO,
+    }
+
+
+def serialized_metadata(info: Mapping[str, Any]) -> str:
+    return _dump(dict(info))
+
+
+def fsync_dir(path: Path) -> None:
+    """fsync a directory so that a created or renamed entry survives a power cut."""
+    try:
+        fd = os.open(str(path), os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any], *, fsync: bool = True) -> Path:
+    """Write ``metadata.yaml`` atomically (temporary file, fsync, rename, fsync directory)."""
+    bag_dir = Path(bag_dir)
+    path = bag_dir / METADATA_FILE
+    tmp = bag_dir / (METADATA_FILE + ".tmp")
+    text = _dump({"rosbag2_bagfile_information": dict(info)})
+    with open(tmp, "w", encoding="utf8") as fh:
+        fh.write(text)
+        fh.flush()
+        if fsync:
+            os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    if fsync:
+        fsync_dir(bag_dir)
+    return path
+
+
+def read_metadata_yaml(bag_dir: Path) -> Dict[str, Any]:
+    """The mapping under ``rosbag2_bagfile_information``; BagFormatError when unusable."""
+    path = Path(bag_dir) / METADATA_FILE
+    try:
+        data = _load(path.read_text("utf8"))
+    except FileNotFoundError:
+        raise
+    except (OSError, yaml.YAMLError) as exc:
+        raise BagFormatError(f"cannot read {path}: {exc}") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("rosbag2_bagfile_information"),
+                                                    dict):
+        raise BagFormatError(f"{path} has no rosbag2_bagfile_information mapping")
+    return data["rosbag2_bagfile_information"]
+
+
+def missing_fields(info: Mapping[str, Any]) -> List[str]:
+    """Dotted names of the required fields (see REQUIRED_*) absent from ``info``."""
+    missing = [k for k in REQUIRED_BAG_FIELDS if k not in info]
+    for i, t in enumerate(info.get("topics_with_message_count") or []):
+        missing += [f"topics_with_message_count[{i}].{k}" for k in REQUIRED_TOPIC_FIELDS
+                    if k not in t]
+        tm = t.get("topic_metadata") or {}
+        missing += [f"topics_with_message_count[{i}].topic_metadata.{k}"
+                    for k in REQUIRED_TOPIC_METADATA_FIELDS if k not in tm]
+        for j, q in enumerate(tm.get("offered_qos_profiles") or []):
+            missing += [f"topics_with_message_count[{i}].topic_metadata."
+                        f"offered_qos_profiles[{j}].{k}" for k in REQUIRED_QOS_FIELDS
+                        if k not in q]
+    for i, f in enumerate(info.get("files") or []):
+        missing += [f"files[{i}].{k}" for k in REQUIRED_FILE_FIELDS if k not in f]
+    return missing
