@@ -189,3 +189,16 @@ def test_hermite_interpolation_exact_for_cubics():
     x = np.linspace(0, 1, 37)
     assert np.allclose(hs.evaluate(x)[:, 0], f(x), atol=1e-13)
     assert np.allclose(hs.evaluate(x, 1)[:, 0], df(x), atol=1e-12)
+
+
+def test_attachment_next_to_a_mesh_node_is_well_conditioned():
+    """An actuator 1e-7 .. 1e-5 m from a mesh node used to create a tiny element and wrong
+    eigenvalues; the mesh node is now moved onto it. Frequencies must be continuous in the
+    position: within 1e-6 relative of the exactly-on-node case (the shift's own effect on
+    the frequencies is ~(dx / l) * df/dx < 1e-6 for dx <= 1e-5 m)."""
+    def freqs(dx):
+        springs = tuple(PointSpring(0.45 + dx + 0.9 * i, 8548.0, 0.0673, 1.487) for i in range(4))
+        return fe_modal_basis(Structure((0.9,) * 4, 237.7, 2.942, point_springs=springs), 8, 24).frequencies_hz
+    ref = freqs(0.0)
+    for dx in (1e-9, 1e-7, 1e-5):
+        assert np.all(rel(freqs(dx), ref) < 1e-6)

@@ -53,10 +53,7 @@ class FEBeam:
         extra = [x for x in list(attachment_positions(structure)) + list(extra_nodes)
                  if 0.0 <= x <= structure.length]
         if extra:
-            nodes = np.unique(np.concatenate([nodes, extra]))
-            # merge nodes closer than 1e-9 of the span (duplicates from rounding)
-            keep = np.concatenate([[True], np.diff(nodes) > 1e-9 * structure.length])
-            nodes = nodes[keep]
+            nodes = _place_nodes(nodes, supports, extra)
         n = nodes.size
         ndof = 2 * n
         K = np.zeros((ndof, ndof))
@@ -126,6 +123,32 @@ class FEBeam:
         u[self.free] = scipy.linalg.solve(Kf, F[self.free], assume_a="sym")
         hs = HermiteShapes(self.nodes, u[0::2, None], u[1::2, None])
         return hs.evaluate(np.asarray(points, float))[:, 0]
+
+
+def _place_nodes(nodes: np.ndarray, supports: np.ndarray, extra: Sequence[float]) -> np.ndarray:
+    """Put a node at every extra position: move the nearest free mesh node onto it when it is
+    within a quarter of the local element (a tiny element next to an attachment makes the
+    eigenproblem ill-conditioned), otherwise insert one. Supports never move."""
+    nodes = nodes.copy()
+    fixed = np.zeros(nodes.size, dtype=bool)
+    fixed[np.searchsorted(nodes, supports).clip(0, nodes.size - 1)] = True
+    added = []
+    for x in sorted(set(float(v) for v in extra)):
+        i = int(np.argmin(np.abs(nodes - x)))
+        h = np.min(np.diff(nodes)) if nodes.size > 1 else 1.0
+        if abs(nodes[i] - x) <= 1e-12 * max(1.0, abs(x)):
+            fixed[i] = True
+            continue
+        local = 0.5 * ((nodes[min(i + 1, nodes.size - 1)] - nodes[max(i - 1, 0)]) or h)
+        if not fixed[i] and abs(nodes[i] - x) < 0.25 * local:
+            nodes[i] = x
+            fixed[i] = True
+        else:
+            added.append(x)
+    if added:
+        nodes = np.unique(np.concatenate([nodes, added]))
+    keep = np.concatenate([[True], np.diff(nodes) > 1e-9 * max(1.0, nodes[-1])])
+    return nodes[keep]
 
 
 def _nodal_interp(nodes: np.ndarray, x: float) -> np.ndarray:

@@ -27,6 +27,13 @@ class RunResult:
         return self.result.t
 
 
+def _time_last_exit(res: Result):
+    try:
+        return float(res.vehicles.time_all_left(res.basis.length))
+    except ValueError:  # a vehicle stops on the structure
+        return None
+
+
 def summarise(sc: Scenario, res: Result, w: np.ndarray) -> Dict[str, Any]:
     basis = res.basis
     first = sc.vehicles[0]
@@ -66,6 +73,7 @@ def summarise(sc: Scenario, res: Result, w: np.ndarray) -> Dict[str, Any]:
         "mass_ratio_structure": [float(mass_ratio(m, sc.structure.rhoA * sc.structure.length)) for m in masses],
         "mass_ratio_span": [float(mass_ratio(m, sc.structure.rhoA * span)) for m in masses],
         "time_first_on_s": float(res.vehicles.time_first_on()),
+        "time_last_exit_s": _time_last_exit(res),
     }
 
 
@@ -78,8 +86,12 @@ def simulate(scenario: Union[str, Dict[str, Any], Scenario]) -> RunResult:
     else:
         sc = scenario
     basis = sc.basis()
-    sim = Simulation(basis, sc.vehicle_set(), sc.settings)
-    res = sim.run()
+    vehicles = sc.vehicle_set()
+    sim = Simulation(basis, vehicles, sc.settings)
+    t_end = sc.settings.t_end
+    if t_end is None and sc.free_vibration_s > 0:
+        t_end = vehicles.time_all_left(sc.structure.length) + sc.free_vibration_s
+    res = sim.run(t_end)
     w = res.displacement(sc.points)
     return RunResult(sc, res, sc.points, w, summarise(sc, res, w))
 

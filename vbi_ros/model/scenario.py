@@ -36,7 +36,7 @@ VEHICLE_KEYS = {"kind", "name", "mass", "pitch_inertia", "wheelbase", "stiffness
                 "phase", "follows", "gap", "speed_table"}
 SOLVER_KEYS = {"dt", "scheme", "tolerance", "relaxation", "contact_loss", "gravity", "t_end",
                "beta", "gamma", "max_iterations", "max_substeps"}
-OUTPUT_KEYS = {"points"}
+OUTPUT_KEYS = {"points", "free_vibration_s"}
 TOP_KEYS = {"structure", "vehicles", "solver", "outputs", "name", "description"}
 BASES = ("fe", "analytic", "sine_ritz", "file")
 
@@ -54,6 +54,7 @@ class Scenario:
     vehicles: List[Vehicle]
     settings: SolverSettings
     points: np.ndarray
+    free_vibration_s: float = 0.0
     source: str = "scenario"
     raw: Dict[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -266,11 +267,14 @@ def parse_scenario(data: Dict[str, Any], source: str = "scenario", base_dir: str
         if not 0.0 <= x <= structure.length:
             raise ScenarioError(_where(source, f"outputs.points[{i}]: {x} m is off the structure "
                                                f"(0 .. {structure.length} m)"))
+    free_s = _number(out, "free_vibration_s", "outputs", source, 0.0, nonneg=True)
+    if free_s and settings.t_end is not None:
+        raise ScenarioError(_where(source, "outputs.free_vibration_s: give it or solver.t_end, not both"))
     if modes_file is not None and not os.path.isabs(modes_file):
         modes_file = os.path.normpath(os.path.join(base_dir, modes_file))
     name = str(data.get("name", os.path.splitext(os.path.basename(source))[0]))
     return Scenario(name, structure, basis, n_modes, eps, terms, modes_file, zeta, vehicles, settings,
-                    np.asarray(points, float), source, copy.deepcopy(data))
+                    np.asarray(points, float), free_s, source, copy.deepcopy(data))
 
 
 def load_scenario(path: str) -> Scenario:
