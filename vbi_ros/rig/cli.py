@@ -1,0 +1,247 @@
+"""Command implementations for the ``vbi`` CLI (the lead wires them into ``vbi_ros/cli.py``).
+
+Each takes the arguments that follow its sub-command and returns an exit code:
+0 = done, 1 = done but a requested tolerance was exceeded, 2 = bad arguments or rig file.
+
+* ``vbi update [RIG.yaml] [--measured f1,...,fn] [--fit PARAM,...|auto] [--config NAME]
+  [--out FILE] [--json] [--bounds PARAM=LO:HI]... [--starts N] [--tolerance PCT]``
+* ``vbi rig show [RIG.yaml] [--config NAME] [--nominal] [--json]``
+* ``vbi modes [RIG.yaml] [--config NAME] [--nominal] [--modes N] [--out DIR] [--json]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import List, Optional, Sequence
+
+import numpy as np
+
+from .description import RigError, default_rig_path, derived_properties, format_derived, load_rig
+
+__all__ = ["update_command", "rig_show_command", "modes_command"]
+
+
+def _run(parser: argparse.ArgumentParser, argv: Optional[Sequence[str]], body) -> int:
+    try:
+        args = parser.parse_args(list(argv) if argv is not None else None)
+    except SystemExit as exc:           # --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    try:
+        return int(body(args))
+    except (RigError, ValueError, KeyError, OSError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+        print(f"{parser.prog}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+def _floats(text: str, what: str) -> List[float]:
+    try:
+        vals = [float(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ValueError(f"{what}: no values given")
+    return vals
+
+
+def _bounds(items: Sequence[str]):
+    out = {}
+    for item in items:
+        name, sep, rng = item.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        if not sep or not sep2:
+            raise ValueError(f"--bounds: expected PARAM=LO:HI, got {item!r}")
+        out[name.strip()] = (float(lo), float(hi))
+    return out
+
+
+# ----------------------------------------------------------------------------- vbi update
+def update_command(argv: Optional[Sequence[str]] = None) -> int:
+    """``vbi update``: fit rig parameters to measured natural frequencies."""
+    p = argparse.ArgumentParser(
+        prog="vbi update",
+        description="Update rig model parameters against measured natural frequencies "
+                    "(least squares on relative frequency errors).")
+    p.add_argument("rig", nargs="?", help="rig description (default: config/rig.yaml)")
+    p.add_argument("--measured", metavar="F1,...,FN",
+                   help="measured natural frequencies in Hz, ascending "
+                        "(default: the configuration's measured set)")
+    p.add_argument("--fit", metavar="PARAM,...",
+                   help="parameters to fit, or 'auto' (forward selection); default: the "
+                        "configuration's stored fit list, else auto. Names: EI_factor, "
+                        "actuator_stiffness[, [i]], actuator_offset, actuator_x[i], "
+                        "actuator_mass[, [i]], support_stiffness[, [j]], rotational_stiffness")
+    p.add_argument("--config", help="configuration to update (default: default_configuration)")
+    p.add_argument("--out", metavar="FILE",
+                   help="write the rig file with the updated parameters to FILE "
+                        "(may be the input file); without it nothing is written")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--bounds", action="append", default=[], metavar="PARAM=LO:HI",
+                   help="override the bounds of a fitted parameter (repeatable)")
+    p.add_argument("--starts", type=int, default=6, help="number of starts (default 6)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    p.add_argument("--start", choices=("nominal", "updated"), default="nominal",
+                   help="start from the nominal (default) or the currently updated parameters")
+    p.add_argument("--target", type=float, default=1.8, metavar="PCT",
+                   help="goal of the forward selection of --fit auto (default 1.8 %%)")
+    p.add_argument("--tolerance", type=float, metavar="PCT",
+                   help="exit with 1 if any |error| exceeds PCT")
+
+    def body(a) -> int:
+        from .updating import update
+        from .writer import write_updated
+
+        path = a.rig or default_rig_path()
+        rig = load_rig(path)
+        cfg = rig.configuration(a.config)
+        measured = None if a.measured is None else _floats(a.measured, "--measured")
+        fit = a.fit
+        if fit is not None and fit.strip() != "auto":
+            fit = [f.strip() for f in fit.split(",") if f.strip()]
+        result = update(rig, measured, fit=fit, bounds=_bounds(a.bounds), config=cfg.name,
+                        n_starts=a.starts, seed=a.seed, start=a.start, target_pct=a.target)
+        written = None
+        if a.out:
+            src = ("vbi update, measured: " + (cfg.measured.source if (measured is None and cfg.measured)
+                                               else "--measured " + a.measured))
+            written = write_updated(path, a.out, cfg.name, result.updated_block(source=src))
+        if a.json:
+            d = result.as_dict()
+            d.update({"rig": path, "out": None if written is None else written["path"],
+                      "write_method": None if written is None else written["method"]})
+            print(json.dumps(d))
+        else:
+            print(result.format())
+            if written:
+                print(f"wrote {written['path']} (configurations.{cfg.name}.updated"
+                      + (", comments preserved)" if written["method"] == "text" else
+                         ", re-emitted: comments lost)"))
+        if a.tolerance is not None and result.max_abs_error_pct > a.tolerance:
+            return 1
+        return 0
+
+    return _run(p, argv, body)
+
+
+# ----------------------------------------------------------------------------- vbi rig show
+def rig_show_command(argv: Optional[Sequence[str]] = None) -> int:
+    """``vbi rig show``: derived properties of the rig (EI, rhoA, masses, frequencies, v_cr)."""
+    p = argparse.ArgumentParser(prog="vbi rig show",
+                                description="Print the rig's derived properties.")
+    p.add_argument("rig", nargs="?", help="rig description (default: config/rig.yaml)")
+    p.add_argument("--config", help="configuration (default: default_configuration)")
+    p.add_argument("--nominal", action="store_true", help="ignore the updated parameters")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    def body(a) -> int:
+        rig = load_rig(a.rig or default_rig_path())
+        d = derived_properties(rig, a.config, updated=not a.nominal)
+        if a.json:
+            print(json.dumps(d, default=float))
+        else:
+            print(f"rig: {rig.name} ({rig.path})")
+            print(format_derived(d))
+            others = [c for c in rig.configurations if c != d["configuration"]]
+            if others:
+                print("other configurations: " + ", ".join(others) + " (--config NAME)")
+            if rig.assumptions:
+                print(f"assumptions: {len(rig.assumptions)} fields are assumed "
+                      f"({', '.join(a.field for a in rig.assumptions)})")
+        return 0
+
+    return _run(p, argv, body)
+
+
+# ----------------------------------------------------------------------------- vbi modes
+def modes_command(argv: Optional[Sequence[str]] = None) -> int:
+    """``vbi modes``: natural frequencies and a PNG of the mode shapes along the track."""
+    p = argparse.ArgumentParser(prog="vbi modes",
+                                description="Natural frequencies and mode shapes of the rig model.")
+    p.add_argument("rig", nargs="?", help="rig description (default: config/rig.yaml)")
+    p.add_argument("--config", help="configuration (default: default_configuration)")
+    p.add_argument("--nominal", action="store_true", help="ignore the updated parameters")
+    p.add_argument("--modes", type=int, default=8, help="number of modes (default 8)")
+    p.add_argument("--elements-per-span", type=int, default=24)
+    p.add_argument("--out", metavar="DIR", help="write modes_<config>.png into DIR")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    def body(a) -> int:
+        from vbi_ros.model.fe_beam import fe_modal_basis
+
+        from ._blas import single_threaded_blas
+
+        if a.modes < 1:
+            raise ValueError("--modes: must be >= 1")
+        rig = load_rig(a.rig or default_rig_path())
+        cfg = rig.configuration(a.config)
+        structure = rig.structure(cfg.name, updated=not a.nominal)
+        with single_threaded_blas():
+            basis = fe_modal_basis(structure, a.modes, a.elements_per_span)
+        f = basis.frequencies_hz
+        meas = rig.measured_hz(cfg.name)
+        png = None
+        if a.out:
+            os.makedirs(a.out, exist_ok=True)
+            png = os.path.join(a.out, f"modes_{cfg.name}.png")
+            _plot_modes(rig, cfg.name, basis, meas, png, updated=not a.nominal)
+        if a.json:
+            out = {"config": cfg.name, "updated": not a.nominal,
+                   "frequencies_hz": [float(v) for v in f], "png": png,
+                   "measured_hz": None if meas is None else [float(v) for v in meas]}
+            if meas is not None:
+                n = min(meas.size, f.size)
+                out["error_pct"] = [float(v) for v in 100 * (f[:n] / meas[:n] - 1)]
+            print(json.dumps(out))
+        else:
+            print(f"configuration {cfg.name} ({'nominal' if a.nominal else 'updated'} parameters)")
+            print("mode   model Hz" + ("   measured Hz   error %" if meas is not None else ""))
+            for i, v in enumerate(f):
+                line = f"{i + 1:>4} {v:>10.3f}"
+                if meas is not None and i < meas.size:
+                    line += f" {meas[i]:>13.3f} {100 * (v / meas[i] - 1):>+9.2f}"
+                print(line)
+            if png:
+                print(f"wrote {png}")
+        return 0
+
+    return _run(p, argv, body)
+
+
+def _plot_modes(rig, config: str, basis, measured, path: str, updated: bool) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = basis.n_modes
+    L = rig.length
+    x = np.linspace(-rig.track.approach_length, L + rig.track.exit_length, 1201)
+    phi = basis.phi(x)
+    params = rig.model_params(config, updated)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 1.25 * n + 1.0), sharex=True, squeeze=False)
+    for i in range(n):
+        ax = axes[i, 0]
+        s = phi[:, i] / max(np.max(np.abs(phi[:, i])), 1e-300)
+        ax.plot(x, s, color="C0", lw=1.4)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.plot(rig.support_positions, np.zeros(rig.support_positions.size), "k^", ms=6)
+        if params.actuator_x:
+            ax.plot(params.actuator_x, np.zeros(len(params.actuator_x)), "s", color="C3", ms=4)
+        for sx in rig.sensor_positions().values():
+            ax.axvline(sx, color="C2", lw=0.6, ls=":")
+        ax.axvspan(x[0], 0.0, color="0.92")
+        ax.axvspan(L, x[-1], color="0.92")
+        label = f"mode {i + 1}: {basis.frequencies_hz[i]:.2f} Hz"
+        if measured is not None and i < len(measured):
+            label += f" (measured {measured[i]:.2f} Hz)"
+        ax.set_ylabel(f"{i + 1}", rotation=0, labelpad=10)
+        ax.set_ylim(-1.25, 1.25)
+        ax.set_yticks([])
+        ax.text(0.01, 0.92, label, transform=ax.transAxes, va="top", fontsize=8)
+    axes[-1, 0].set_xlabel("x along the track (m); grey: rigid approach / exit track")
+    fig.suptitle(f"{rig.name}: configuration {config} ({'updated' if updated else 'nominal'}) - "
+                 f"supports ^, actuators (red), sensors (dotted)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
