@@ -2,6 +2,13 @@
 
     vbi simulate SCENARIO --out DIR     run a scenario file (or a name in config/scenarios)
     vbi demo [--scenario NAME] [--out DIR]
+    vbi rig show [RIG.yaml]             derived properties of the rig description
+    vbi modes [RIG.yaml] [--out DIR]    frequencies and a PNG of the mode shapes
+    vbi update RIG.yaml --measured f1,...,fn [--fit P,...] [--out FILE] [--json]
+    vbi spectrum RUN_DIR|CSV [--column w0] [--part all|car|free]
+    vbi bag info|export|recover|import ...
+    vbi sweep SPEC.yaml                 parametric studies
+    vbi sim-rig [--scenario NAME]       the simulated rig with emulated devices
 """
 from __future__ import annotations
 
@@ -66,6 +73,32 @@ def cmd_demo(args) -> int:
     return cmd_simulate(argparse.Namespace(scenario=args.scenario, out=args.out))
 
 
+# Sub-commands implemented next to their library code: name -> (module, function, help).
+DELEGATED = {
+    "rig": ("vbi_ros.rig.cli", "rig_show_command", "rig description: vbi rig show [RIG.yaml]"),
+    "modes": ("vbi_ros.rig.cli", "modes_command", "natural frequencies and mode-shape PNG of the rig"),
+    "update": ("vbi_ros.rig.cli", "update_command", "fit rig parameters to measured frequencies"),
+    "spectrum": ("vbi_ros.analysis.cli", "spectrum_command", "amplitude spectrum of a run or CSV column"),
+    "bag": ("vbi_ros.bags.cli", "bag_command", "bag tools: info, export, recover, import"),
+    "sweep": ("vbi_ros.sweep.cli", "sweep_command", "parametric studies from a sweep spec"),
+    "sim-rig": ("vbi_ros.sim.cli", "sim_rig_command", "start the simulated rig and its emulated devices"),
+}
+
+
+def _delegate(name: str, argv: List[str]) -> int:
+    import importlib
+    module, func, _ = DELEGATED[name]
+    if name == "rig":
+        if not argv or argv[0] != "show":
+            return _fail("usage: vbi rig show [RIG.yaml]")
+        argv = argv[1:]
+    try:
+        fn = getattr(importlib.import_module(module), func)
+    except (ImportError, AttributeError) as exc:
+        return _fail(f"'vbi {name}' is not available in this installation ({exc})")
+    return int(fn(argv) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vbi", description="vbi_ros command line")
     sub = p.add_subparsers(dest="command", required=True)
@@ -77,10 +110,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--scenario", default="one_car_low_speed")
     d.add_argument("--out", default="demo_out")
     d.set_defaults(func=cmd_demo)
+    for name, (_, _, help_text) in DELEGATED.items():
+        sub.add_parser(name, help=help_text, add_help=False)
     return p
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in DELEGATED:
+        return _delegate(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     return args.func(args)
 

@@ -1,0 +1,90 @@
+"""`vbi spectrum`: single-sided amplitude spectrum of a run's displacement, or of any CSV column.
+
+    vbi spectrum RUN_DIR_OR_CSV [--column w0] [--part all|car|free] [--window hann]
+                 [--pad 4] [--fmin 0] [--fmax 120] [--peaks 8] [--out spectrum.png] [--json]
+
+A run directory (from `vbi simulate`) gives the time column ``t`` and, with its
+summary.json, the instant the last vehicle left (``--part free`` keeps what follows it,
+``--part car`` what precedes it) and the driving frequency v/(2l) to mark.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import List, Optional, Sequence
+
+import numpy as np
+
+
+def _load(path: str, column: str):
+    csv_path = os.path.join(path, "timeseries.csv") if os.path.isdir(path) else path
+    if not os.path.exists(csv_path):
+        raise FileNotFoundError(f"{csv_path}: no such file")
+    with open(csv_path, "r", encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+    if "t" not in header:
+        raise ValueError(f"{csv_path}: needs a time column 't' (s)")
+    if column not in header:
+        raise ValueError(f"{csv_path}: no column '{column}' (columns: {', '.join(header)})")
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=(header.index("t"), header.index(column)), ndmin=2)
+    summary = {}
+    spath = os.path.join(os.path.dirname(csv_path), "summary.json")
+    if os.path.exists(spath):
+        with open(spath, "r", encoding="utf-8") as fh:
+            summary = json.load(fh)
+    return data[:, 0], data[:, 1], summary
+
+
+def spectrum_command(argv: Optional[Sequence[str]] = None) -> int:
+    from .excitation import driving_frequency
+    from .identification import split_car_excited_free
+    from .plots import plot_spectrum
+    from .spectra import amplitude_spectrum, find_peaks
+
+    ap = argparse.ArgumentParser(prog="vbi spectrum", description=__doc__.split("\n\n")[0])
+    ap.add_argument("source", help="a run directory (vbi simulate --out) or a CSV with a 't' column")
+    ap.add_argument("--column", default="w0")
+    ap.add_argument("--part", choices=("all", "car", "free"), default="all")
+    ap.add_argument("--window", default="hann")
+    ap.add_argument("--pad", type=float, default=4.0, help="zero-padding factor (n_fft = pad * N)")
+    ap.add_argument("--fmin", type=float, default=0.0)
+    ap.add_argument("--fmax", type=float, default=None)
+    ap.add_argument("--peaks", type=int, default=8)
+    ap.add_argument("--out", default=None, help="PNG path (default: next to the source)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        t, x, summary = _load(args.source, args.column)
+        fs = 1.0 / float(np.median(np.diff(t)))
+        t_exit = summary.get("time_last_exit_s")
+        if args.part != "all":
+            if t_exit is None:
+                raise ValueError("--part car|free needs the run's summary.json (time_last_exit_s)")
+            split = split_car_excited_free(t, x, t_exit)
+            t, x = (split.t_excited, split.x_excited) if args.part == "car" else (split.t_free, split.x_free)
+        spec = amplitude_spectrum(x, fs, window=args.window, zero_pad_to=args.pad if args.pad > 1 else None)
+        f_range = (args.fmin, args.fmax if args.fmax is not None else fs / 2)
+        peaks = find_peaks(spec, n=args.peaks, f_range=f_range)
+        marks = {}
+        v0 = (summary.get("initial_speed_m_s") or [None])[0]
+        if v0:
+            span = 0.9 if not summary.get("points") else None
+            span = span or float(np.diff(sorted(summary["points"]))[0]) if len(summary.get("points", [])) > 1 else 0.9
+            marks["f_d = v/(2l)"] = float(driving_frequency(v0, span))
+        out = args.out or os.path.join(args.source if os.path.isdir(args.source) else os.path.dirname(args.source),
+                                       f"spectrum_{args.column}_{args.part}.png")
+        plot_spectrum(spec, peaks, marks=marks, title=f"{args.column} ({args.part})", path=out, f_range=f_range)
+    except (OSError, ValueError) as exc:
+        print(f"vbi spectrum: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"peaks": [{"frequency_hz": p.freq_hz, "amplitude": p.amplitude} for p in peaks],
+                          "resolution_hz": spec.resolution_hz, "png": out, "marks": marks}))
+    else:
+        print(f"spectrum of {args.column} ({args.part}), resolution {spec.resolution_hz:.4f} Hz")
+        for p in peaks:
+            print(f"  {p.freq_hz:9.3f} Hz   {p.amplitude:.4g}")
+        print(f"wrote {out}")
+    return 0
