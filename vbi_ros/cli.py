@@ -9,6 +9,7 @@
     vbi bag info|export|recover|import ...
     vbi sweep SPEC.yaml                 parametric studies
     vbi sim-rig [--scenario NAME]       the simulated rig with emulated devices
+    vbi report BAG [--out DIR]          measured vs predicted: figures and a one-page summary
 """
 from __future__ import annotations
 
@@ -82,6 +83,7 @@ DELEGATED = {
     "bag": ("vbi_ros.bags.cli", "bag_command", "bag tools: info, export, recover, import"),
     "sweep": ("vbi_ros.sweep.cli", "sweep_command", "parametric studies from a sweep spec"),
     "sim-rig": ("vbi_ros.sim.cli", "sim_rig_command", "start the simulated rig and its emulated devices"),
+    "report": ("vbi_ros.reports.report", "report_command", "compare measured and predicted displacement in a bag"),
 }
 
 
