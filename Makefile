@@ -6,7 +6,7 @@ BIN       := $(VENV)/bin
 STAMP     := $(VENV)/.installed
 SCENARIO  ?= one_car_low_speed
 DEMO_OUT  ?= demo_out
-EXTRAS    := ros,devices,bags,dev
+EXTRAS    := fast,ros,devices,bags,dev
 
 .PHONY: demo test venv bench clean msgs colcon-check
 
@@ -35,7 +35,7 @@ demo: $(STAMP) msgs
 	$(BIN)/vbi demo --scenario $(SCENARIO) --out $(DEMO_OUT)
 
 bench: $(STAMP)
-	$(BIN)/python bench/bench_solver.py
+	$(BIN)/python bench/bench_kernel.py
 
 clean:
 	rm -rf $(VENV) build install log $(DEMO_OUT) *.egg-info

@@ -20,6 +20,7 @@ ROS_WHEELS = [
     "ros-jazzy-diagnostic-msgs==5.3.6",
     "ros-jazzy-lifecycle-msgs==2.0.3",
     "ros-jazzy-rosgraph-msgs==2.0.3",
+    "ros-jazzy-std-srvs==5.3.6",
 ]
 
 
@@ -47,6 +48,10 @@ setup(
     install_requires=["numpy>=1.24", "scipy>=1.10", "PyYAML>=6.0", "matplotlib>=3.6"],
     extras_require={
         "ros": ROS_WHEELS,
+        # the compiled stepping kernel (vbi_ros/model/kernel.py); without it the same code
+        # runs uncompiled, correct but ~100x slower
+        "fast": ["numba>=0.60"],
+        "dask": ["dask[distributed]"],
         "devices": ["pyserial>=3.5", "pymodbus>=3.6"],
         "bags": ["rosbags>=0.10", "mcap>=1.1", "mcap-ros2-support>=0.5", "asammdf>=7"],
         "dev": ["pytest>=7", "hypothesis>=6"],
@@ -60,6 +65,11 @@ setup(
     entry_points={
         "console_scripts": [
             "vbi = vbi_ros.cli:main",
+            "displacement_driver = vbi_ros.nodes.displacement_driver:main",
+            "vibrometer_driver = vbi_ros.nodes.vibrometer_driver:main",
+            "recorder = vbi_ros.nodes.recorder:main",
+            "replay = vbi_ros.nodes.replay:main",
+            "predictor = vbi_ros.nodes.predictor:main",
         ],
     },
 )

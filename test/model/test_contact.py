@@ -326,9 +326,6 @@ def test_contact_force_never_negative_property(mass, wv_ratio, x_rel, accel_g, s
     assert np.all(g[~res.contact] <= FORCE_TOL)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG (reported): when more contact switches fall in one "
-                   "step than 2*max_substeps, Simulation.step returns the trial state with the "
-                   "old contact set, so a wheel in 'contact' carries tension")
 def test_contact_many_axles_switching_in_one_step_never_pull():
     """Six light sprung masses standing on the beam, all lifting off within a few coarse
     steps; solver.max_substeps = 1 (the scenario schema accepts any positive value; with
@@ -339,5 +336,7 @@ def test_contact_many_axles_switching_in_one_step_never_pull():
                              motion=ConstantAcceleration(x, 0.0)) for x in xs])
     sim = Simulation(b1, vs, SolverSettings(dt=2e-3, max_substeps=1))
     sim.state = dataclasses.replace(sim.state, v=np.r_[8.0, np.zeros(vs.n_dof)])
+    # fixed: the switch budget scales with the number of axles (it used to return the trial
+    # state with the old contact set and a wheel pulled with about -9 N)
     res = sim.run(t_end=0.1)
-    assert res.contact_force.min() >= -FORCE_TOL      # fails: about -9 N
+    assert res.contact_force.min() >= -FORCE_TOL
