@@ -6,7 +6,7 @@ BIN       := $(VENV)/bin
 STAMP     := $(VENV)/.installed
 SCENARIO  ?= one_car_low_speed
 DEMO_OUT  ?= demo_out
-EXTRAS    := fast,ros,devices,bags,dev
+EXTRAS    := fast,dask,ros,devices,bags,dev
 
 .PHONY: demo test venv bench clean msgs colcon-check
 

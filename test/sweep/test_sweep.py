@@ -214,3 +214,17 @@ def test_scheduler_without_dask_is_a_clear_error(tmp_path):
         pass
     with pytest.raises(SweepError, match="dask"):
         run_sweep(small_spec(), str(tmp_path), scheduler="tcp://127.0.0.1:8786", progress=False)
+
+
+def test_dask_scheduler_gives_the_serial_metrics(tmp_path):
+    """The same spec on a dask.distributed cluster (a local one on loopback, 2 worker
+    processes): identical rows to the serial run."""
+    distributed = pytest.importorskip("dask.distributed")
+    spec = small_spec()
+    serial = run_sweep(spec, str(tmp_path / "serial"), workers=1, progress=False, plots=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = run_sweep(spec, str(tmp_path / "dask"), scheduler=cluster.scheduler_address,
+                           progress=False, plots=False)
+    assert remote.n_run == serial.n_run and remote.n_failed == 0
+    assert table(remote.csv_path) == table(serial.csv_path)
