@@ -1,0 +1,161 @@
+"""Fixtures of the driver tests: an isolated ROS graph (own ROS_DOMAIN_ID, localhost discovery,
+temp ROS_LOG_DIR, ``fastdds shm clean`` before and after), child processes that are always
+stopped and reaped, and a :class:`Probe` node that drives a driver's lifecycle services and
+records its topics and /diagnostics. Waiting is always on conditions (``Probe.spin_until``).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Dict, List
+
+import pytest
+
+from vbi_ros.testing import ros_env
+
+@pytest.fixture(scope="session")
+def ros_test_env():
+    ros_env.require_ros()
+    env = ros_env.RosTestEnv()
+    ros_env.fastdds_shm_clean()
+    env.apply()
+    try:
+        yield env
+    finally:
+        env.close()
+        ros_env.fastdds_shm_clean()
+
+
+@pytest.fixture(scope="module")
+def ros_context(ros_test_env):
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_test_env.domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope="module")
+def children(ros_test_env):
+    """``children.start(argv, name=...)``; all are stopped (SIGINT, SIGTERM, SIGKILL) and
+    reaped at module teardown."""
+    class Children(list):
+        def start(self, argv, **kwargs):
+            proc = ros_test_env.start(argv, **kwargs)
+            self.append(proc)
+            return proc
+
+    procs = Children()
+    try:
+        yield procs
+    finally:
+        for proc in reversed(procs):
+            proc.stop()
+
+
+class Probe:
+    """A test node: lifecycle clients for one driver, subscriptions, diagnostics."""
+
+    def __init__(self, context, node_name: str, driver: str) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from lifecycle_msgs.srv import ChangeState, GetState
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.node = Node(node_name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.driver = driver
+        self.change = self.node.create_client(ChangeState, f"/{driver}/change_state")
+        self.get = self.node.create_client(GetState, f"/{driver}/get_state")
+        self.setp = self.node.create_client(SetParameters, f"/{driver}/set_parameters")
+        self.msgs: List[Any] = []
+        self.recv_t: List[float] = []
+        self.diags: List[Any] = []       # (t, DiagnosticStatus list of this driver)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+
+    def _on_diag(self, msg) -> None:
+        mine = [s for s in msg.status if s.name.startswith(f"/{self.driver}:")]
+        if mine:
+            self.diags.append((time.monotonic(), mine))
+
+    def subscribe(self, msg_type, topic: str) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.BEST_EFFORT)
+
+        def cb(msg):
+            self.msgs.append(msg)
+            self.recv_t.append(time.monotonic())
+        self.node.create_subscription(msg_type, topic, cb, qos)
+
+    def spin_until(self, predicate: Callable[[], Any], timeout: float, what: str = "",
+                   processes=()) -> Any:
+        return ros_env.wait_for(predicate, timeout, what=what, processes=processes,
+                                step=lambda: self.executor.spin_once(timeout_sec=0.01))
+
+    def _call(self, client, request, timeout: float, processes=()):
+        self.spin_until(lambda: client.service_is_ready(), timeout,
+                        f"service {client.srv_name}", processes)
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"reply of {client.srv_name}", processes)
+        return future.result()
+
+    def transition(self, transition_id: int, timeout: float = 30.0, processes=()) -> bool:
+        from lifecycle_msgs.srv import ChangeState
+
+        req = ChangeState.Request()
+        req.transition.id = transition_id
+        return bool(self._call(self.change, req, timeout, processes).success)
+
+    def state(self, timeout: float = 10.0, processes=()) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self._call(self.get, GetState.Request(), timeout, processes).current_state.label
+
+    def set_parameters(self, values: Dict[str, Any], timeout: float = 10.0) -> List[bool]:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return [r.successful for r in self._call(self.setp, req, timeout).results]
+
+    # -- diagnostics helpers
+    def diag_since(self, t0: float) -> List[Any]:
+        return [d for t, d in self.diags if t >= t0]
+
+    def latest_status(self, suffix: str, t0: float = 0.0):
+        for _t, statuses in reversed([(t, d) for t, d in self.diags if t >= t0]):
+            for s in statuses:
+                if s.name.endswith(f": {suffix}"):
+                    return s
+        return None
+
+    def close(self) -> None:
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+
+
+@pytest.fixture(scope="module")
+def probe_factory(ros_context):
+    made: List[Probe] = []
+
+    def make(driver: str) -> Probe:
+        safe = "".join(ch if ch.isalnum() else "_" for ch in driver)
+        p = Probe(ros_context, f"probe_{safe}_{len(made)}", driver)
+        made.append(p)
+        return p
+
+    try:
+        yield make
+    finally:
+        for p in made:
+            p.close()

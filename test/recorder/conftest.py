@@ -1,0 +1,80 @@
+"""Fixtures of the recorder/replay tests (the same isolation as test/ros: own ROS_DOMAIN_ID,
+localhost discovery, ROS_LOG_DIR in a temp dir, ``fastdds shm clean`` before and after, every
+child process stopped and reaped at teardown).
+
+Tests that need no DDS (sessions, the replay source, the CLI) do not use these fixtures and
+run without rclpy.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from vbi_ros.testing import ros_env
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+sys.path.insert(0, str(HERE))          # rig_messages, rig_publisher, recorder_helpers
+
+
+@pytest.fixture(scope="session")
+def ros_test_env():
+    ros_env.require_ros()
+    env = ros_env.RosTestEnv()
+    ros_env.fastdds_shm_clean()
+    env.apply()
+    try:
+        yield env
+    finally:
+        env.close()
+        ros_env.fastdds_shm_clean()
+
+
+@pytest.fixture
+def ros_context(ros_test_env):
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_test_env.domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def ros_executor(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield executor
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+
+
+@pytest.fixture
+def ros_child(ros_test_env):
+    """``ros_child(argv, name=..., extra_env=...)``: a child in the run's graph (cwd: the
+    repository, PYTHONPATH with it); stopped (SIGINT, SIGTERM, SIGKILL) and reaped at
+    teardown."""
+    children = []
+
+    def start(argv, **kwargs):
+        extra = dict(kwargs.pop("extra_env", None) or {})
+        extra.setdefault("PYTHONPATH", os.pathsep.join(
+            [str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        proc = ros_test_env.start(list(argv), extra_env=extra, cwd=str(REPO), **kwargs)
+        children.append(proc)
+        return proc
+
+    try:
+        yield start
+    finally:
+        for proc in reversed(children):
+            proc.stop()

@@ -1,0 +1,411 @@
+"""replay: plays a bag back on its topics, with /clock -- ``ros2 bag play --clock`` for machines
+without rosbag2.
+
+    replay --ros-args -p bag:=bags/run_2024-05-14T10-31-07_run0 -p rate:=2.0
+    replay --ros-args --params-file config/replay.yaml -p bag:=...
+
+* Messages are published as the raw CDR bytes stored in the bag, with the recorded type
+  (the generated class is imported from the type name: the interface package must be
+  installed) and the QoS derived from the recorded ``offered_qos_profiles`` (the rosbag2
+  rule: the recorded reliability/durability when every recorded publisher agreed, else
+  reliable + volatile; depth the largest recorded one, at least 10).
+* Timing: message ``i`` (log time ``L_i``) is published at wall time
+  ``w0 + (L_i - L_start) / rate`` with ``L_start = bag start + start_offset`` (monotonic host
+  clock). ``/clock`` (``rosgraph_msgs/Clock``) carries the bag time of the moment,
+  ``L_start + (w - w0) * rate``, every 1/``clock_frequency`` s of wall time: a node with
+  ``use_sim_time: true`` then runs on the recorded time. /clock never passes the log time of
+  a message not yet published (when playback runs late, the clock waits for it), and never
+  the end of the bag. Within one pass /clock is monotonic;
+  with ``loop`` every pass starts again at ``L_start`` (the clock jumps back, as with
+  rosbag2).
+* ``remap``: a list of ``from:=to`` topic renames; ``topics`` (only these) and
+  ``exclude_topics`` select by recorded name.
+* ``wait_for_subscribers``: start only once every data publisher has a subscriber (at most
+  ``wait_timeout`` s); ``start_delay`` s of extra wait (as ``ros2 bag play --delay``).
+* When the bag ends (and ``loop`` is false) the node exits with code 0 if ``exit_when_done``;
+  SIGINT / SIGTERM stop it (exit 0). Exit 2: bad parameters or an unreadable bag.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
+
+NODE_NAME = "replay"
+
+PARAMETERS: List[tuple] = [
+    ("bag", "", "bag directory (rosbag2, MCAP storage)"),
+    ("rate", 1.0, "playback rate factor (2.0: twice as fast)"),
+    ("start_offset", 0.0, "s into the bag where playback starts"),
+    ("loop", False, "start again at the end"),
+    ("remap", [], "topic renames, 'from:=to'"),
+    ("topics", [], "play only these recorded topics (empty: all)"),
+    ("exclude_topics", [], "recorded topics not played"),
+    ("clock", True, "publish /clock"),
+    ("clock_frequency", 100.0, "Hz of /clock messages (wall time)"),
+    ("wait_for_subscribers", False, "start once every publisher has a subscriber"),
+    ("wait_timeout", 10.0, "s to wait for subscribers at most"),
+    ("start_delay", 0.0, "s to wait before playing"),
+    ("exit_when_done", True, "exit when the bag has been played (without loop)"),
+]
+PARAMETER_NAMES = [p[0] for p in PARAMETERS]
+
+
+class ReplayParameterError(ValueError):
+    pass
+
+
+def _clean(values: Any) -> List[str]:
+    return [str(v).strip() for v in (values or []) if str(v).strip()]
+
+
+def _abs(topic: str) -> str:
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def validate_parameters(p: Mapping[str, Any]) -> Dict[str, Any]:
+    from vbi_ros.nodes.topic_types import parse_remaps
+
+    out: Dict[str, Any] = {}
+    bag = str(p["bag"]).strip()
+    if not bag:
+        raise ReplayParameterError("parameter 'bag': required (the bag directory to play)")
+    out["bag"] = os.path.expanduser(bag)
+    for k in ("rate", "clock_frequency"):
+        v = float(p[k])
+        if not v > 0:
+            raise ReplayParameterError(f"parameter '{k}': must be > 0, got {v}")
+        out[k] = v
+    for k in ("start_offset", "wait_timeout", "start_delay"):
+        v = float(p[k])
+        if v < 0:
+            raise ReplayParameterError(f"parameter '{k}': must be >= 0, got {v}")
+        out[k] = v
+    try:
+        out["remap"] = parse_remaps(_clean(p["remap"]))
+    except ValueError as exc:
+        raise ReplayParameterError(f"parameter 'remap': {exc}") from None
+    out["topics"] = [_abs(t) for t in _clean(p["topics"])]
+    out["exclude_topics"] = [_abs(t) for t in _clean(p["exclude_topics"])]
+    for k in ("loop", "clock", "wait_for_subscribers", "exit_when_done"):
+        out[k] = bool(p[k])
+    return out
+
+
+# ======================================================================= bag reading (pure) ==
+
+class BagPlayback:
+    """The messages of a bag in log-time order, raw (no rclpy; also used by tests).
+
+    ``topics`` (recorded names, None = all) and ``exclude`` select channels; ``start_offset``
+    (s) skips the beginning. :attr:`topics` maps each selected topic to ``(msgtype,
+    offered_qos_profiles)``.
+    """
+
+    def __init__(self, bag_dir, *, topics: Optional[Sequence[str]] = None,
+                 exclude: Sequence[str] = (), start_offset: float = 0.0) -> None:
+        from mcap.reader import make_reader
+
+        from vbi_ros.bags import _mcap
+        from vbi_ros.bags import metadata as md
+        from vbi_ros.bags.errors import BagFormatError, IncompleteBagError
+        from vbi_ros.bags.recovery import bag_files
+
+        self.bag_dir = Path(bag_dir)
+        if not self.bag_dir.is_dir():
+            raise BagFormatError(f"{self.bag_dir} is not a bag directory")
+        try:
+            meta = md.read_metadata_yaml(self.bag_dir)
+        except FileNotFoundError:
+            meta = None
+        self.files = bag_files(self.bag_dir, meta)
+        if not self.files:
+            raise BagFormatError(f"{self.bag_dir} holds no .mcap file")
+        self.topics: Dict[str, Tuple[str, List[Dict[str, Any]]]] = {}
+        starts, ends = [], []
+        for path in self.files:
+            with open(path, "rb") as fh:
+                if not _mcap._has_valid_tail(fh, path.stat().st_size):
+                    raise IncompleteBagError(f"{path} was not closed cleanly; run `vbi bag "
+                                             f"recover {self.bag_dir}` first")
+                fh.seek(0)
+                summary = make_reader(fh).get_summary()
+            if summary is None:
+                continue
+            for ch in summary.channels.values():
+                if (topics is not None and ch.topic not in topics) or ch.topic in exclude:
+                    continue
+                schema = summary.schemas.get(ch.schema_id)
+                if ch.topic not in self.topics:
+                    self.topics[ch.topic] = (
+                        schema.name if schema else "",
+                        md.parse_qos_yaml(ch.metadata.get("offered_qos_profiles", "")))
+            st = summary.statistics
+            if st is not None and st.message_count:
+                starts.append(st.message_start_time)
+                ends.append(st.message_end_time)
+        if topics is not None:
+            unknown = sorted(set(topics) - set(self.topics) - set(exclude))
+            if unknown:
+                raise BagFormatError(f"topics not in {self.bag_dir}: {unknown} (it has "
+                                     f"{sorted(self.topics)})")
+        self.bag_start_ns = min(starts) if starts else 0
+        self.bag_end_ns = max(ends) if ends else 0
+        self.start_ns = self.bag_start_ns + int(round(start_offset * 1e9))
+        if starts and self.start_ns > self.bag_end_ns:
+            raise BagFormatError(f"start_offset {start_offset} s is beyond the end of the bag "
+                                 f"({(self.bag_end_ns - self.bag_start_ns) * 1e-9:.3f} s)")
+
+    def messages(self) -> Iterator[Tuple[int, str, bytes, int]]:
+        """``(log_time_ns, topic, data, publish_time_ns)`` from ``start_ns`` on."""
+        from mcap.reader import make_reader
+
+        wanted = list(self.topics)
+        if not wanted:
+            return
+        for path in self.files:
+            with open(path, "rb") as fh:
+                reader = make_reader(fh)
+                for _schema, channel, message in reader.iter_messages(
+                        topics=wanted, log_time_order=True,
+                        **_start_kw(reader, self.start_ns)):
+                    yield message.log_time, channel.topic, message.data, message.publish_time
+
+
+def _start_kw(reader, start_ns: int) -> Dict[str, int]:
+    """``starting_at`` (mcap >= 1.3) or ``start_time`` (older; both inclusive)."""
+    import inspect
+    params = inspect.signature(reader.iter_messages).parameters
+    return {"starting_at": start_ns} if "starting_at" in params else {"start_time": start_ns}
+
+
+class PlaybackClock:
+    """Wall time <-> bag time of a pass: ``bag = start_ns + (wall - wall0) * rate``."""
+
+    def __init__(self, start_ns: int, rate: float, wall0: float) -> None:
+        self.start_ns = int(start_ns)
+        self.rate = float(rate)
+        self.wall0 = float(wall0)
+
+    def bag_time(self, wall: float) -> int:
+        return self.start_ns + int(round((wall - self.wall0) * self.rate * 1e9))
+
+    def wall_time(self, bag_ns: int) -> float:
+        return self.wall0 + (bag_ns - self.start_ns) * 1e-9 / self.rate
+
+
+# ============================================================================== ROS node ====
+
+def make_replay_class():
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from vbi_ros.nodes import topic_types as tt
+
+    class Replay(Node):
+        def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+            super().__init__(node_name, **kwargs)
+            for name, default, desc in PARAMETERS:
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    description=desc, dynamic_typing=True))
+            self.cfg = validate_parameters({n: self.get_parameter(n).value
+                                            for n in PARAMETER_NAMES})
+            cfg = self.cfg
+            self.playback = BagPlayback(cfg["bag"], topics=cfg["topics"] or None,
+                                        exclude=cfg["exclude_topics"],
+                                        start_offset=cfg["start_offset"])
+            self.pubs: Dict[str, Any] = {}
+            self.out_names: Dict[str, str] = {}
+            for topic, (msgtype, profiles) in sorted(self.playback.topics.items()):
+                try:
+                    cls = tt.resolve_msg_class(msgtype)
+                except tt.TopicTypeError as exc:
+                    self.get_logger().error(f"not playing {topic}: {exc}")
+                    continue
+                qos, warning = tt.playback_qos(profiles)
+                if warning:
+                    self.get_logger().warning(f"{topic}: {warning}")
+                out = cfg["remap"].get(topic, topic)
+                self.pubs[topic] = self.create_publisher(cls, out, qos)
+                self.out_names[topic] = out
+            unused = sorted(set(cfg["remap"]) - set(self.playback.topics))
+            if unused:
+                self.get_logger().warning(f"remap of topics not in the bag: {unused}")
+            self.clock_pub = None
+            if cfg["clock"]:
+                self.clock_pub = self.create_publisher(
+                    Clock, "/clock", tt.make_qos("reliable", "volatile", 10))
+            self._Clock = Clock
+            self.stop_event = threading.Event()
+            self.done = threading.Event()
+            self.passes = 0
+            self.published = 0
+            self.error: Optional[str] = None
+            self._thread: Optional[threading.Thread] = None
+            self.get_logger().info(
+                f"playing {cfg['bag']} ({len(self.pubs)} topics, "
+                f"{(self.playback.bag_end_ns - self.playback.start_ns) * 1e-9:.3f} s from "
+                f"offset {cfg['start_offset']:g} s) at rate {cfg['rate']:g}"
+                f"{', looping' if cfg['loop'] else ''}"
+                f"{', /clock at %g Hz' % cfg['clock_frequency'] if cfg['clock'] else ''}")
+
+        # ------------------------------------------------------------------ control
+        def start(self) -> None:
+            self._thread = threading.Thread(target=self._run, daemon=True, name="playback")
+            self._thread.start()
+
+        def stop(self) -> None:
+            self.stop_event.set()
+            if self._thread is not None:
+                self._thread.join(5.0)
+
+        def _wait_subscribers(self) -> None:
+            deadline = time.monotonic() + self.cfg["wait_timeout"]
+            while not self.stop_event.is_set():
+                missing = [self.out_names[t] for t, p in self.pubs.items()
+                           if p.get_subscription_count() == 0]
+                if not missing:
+                    return
+                if time.monotonic() >= deadline:
+                    self.get_logger().warning(f"no subscriber after "
+                                              f"{self.cfg['wait_timeout']:g} s on {missing}; "
+                                              "playing anyway")
+                    return
+                self.stop_event.wait(0.01)
+
+        def _publish_clock(self, ns: int) -> None:
+            if self.clock_pub is None:
+                return
+            msg = self._Clock()
+            msg.clock.sec, msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+            self.clock_pub.publish(msg)
+
+        # ------------------------------------------------------------------ playback
+        def _run(self) -> None:
+            try:
+                if self.cfg["wait_for_subscribers"]:
+                    self._wait_subscribers()
+                if self.cfg["start_delay"] > 0:
+                    self.stop_event.wait(self.cfg["start_delay"])
+                while not self.stop_event.is_set():
+                    self._one_pass()
+                    self.passes += 1
+                    if not self.cfg["loop"]:
+                        break
+            except Exception:  # noqa: BLE001
+                self.error = traceback.format_exc()
+                self.get_logger().error(f"playback failed:\n{self.error}")
+            finally:
+                self.done.set()
+
+        def _one_pass(self) -> None:
+            cfg = self.cfg
+            stop = self.stop_event
+            clock = PlaybackClock(self.playback.start_ns, cfg["rate"], time.monotonic())
+            tick = 1.0 / cfg["clock_frequency"]
+            next_tick = clock.wall0
+            pubs = self.pubs
+            for log_ns, topic, data, _pub_ns in self.playback.messages():
+                pub = pubs.get(topic)
+                if pub is None:
+                    continue
+                due = clock.wall_time(log_ns)
+                while True:
+                    now = time.monotonic()
+                    if self.clock_pub is not None and next_tick <= due and next_tick <= now:
+                        # never ahead of a message not yet published (when running late)
+                        self._publish_clock(min(clock.bag_time(now), log_ns))
+                        next_tick += tick
+                        if next_tick < now:         # fell behind: no burst of old ticks
+                            next_tick = now + tick
+                        continue
+                    if now >= due:
+                        break
+                    wake = min(due, next_tick) if self.clock_pub is not None else due
+                    if stop.wait(max(0.0, wake - now)):
+                        return
+                if stop.is_set():
+                    return
+                pub.publish(data)
+                self.published += 1
+            # the end of the bag: one last tick at its end time
+            if self.clock_pub is not None and not stop.is_set():
+                end_wall = clock.wall_time(self.playback.bag_end_ns)
+                while not stop.is_set():
+                    now = time.monotonic()
+                    if next_tick <= now:
+                        self._publish_clock(min(clock.bag_time(now), self.playback.bag_end_ns))
+                        next_tick += tick
+                    if now >= end_wall:
+                        break
+                    stop.wait(max(0.0, min(end_wall, next_tick) - now))
+
+    return Replay
+
+
+_cls = None
+
+
+def replay_class():
+    global _cls
+    if _cls is None:
+        _cls = make_replay_class()
+    return _cls
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from vbi_ros.bags.errors import BagError
+
+    stop = threading.Event()
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=list(args) if args is not None else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        try:
+            node = replay_class()()
+        except (ReplayParameterError, BagError, OSError) as exc:
+            print(f"replay: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.start()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+            if node.done.is_set() and node.cfg["exit_when_done"]:
+                break
+        node.stop()
+        if node.error:
+            code = 1
+        node.get_logger().info(f"published {node.published} messages in {node.passes} "
+                               "pass(es)")
+    except Exception:  # noqa: BLE001
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
