@@ -1,0 +1,75 @@
+"""Fixtures of the predictor's ROS tests: an isolated ROS graph (own ROS_DOMAIN_ID, localhost
+discovery, temp ROS_LOG_DIR, ``fastdds shm clean`` before and after), child processes that are
+always stopped and reaped, and a :class:`Sink` node recording the predictor's topics. Waiting
+is always on conditions (``Sink.spin_until``), never fixed sleeps.
+"""
+from __future__ import annotations
+
+import pytest
+
+from vbi_ros.testing import ros_env
+
+from predictor_ros_helpers import Sink
+
+
+@pytest.fixture(scope="session")
+def ros_test_env():
+    ros_env.require_ros()
+    env = ros_env.RosTestEnv()
+    ros_env.fastdds_shm_clean()
+    env.apply()
+    try:
+        yield env
+    finally:
+        env.close()
+        ros_env.fastdds_shm_clean()
+
+
+@pytest.fixture(scope="module")
+def ros_context(ros_test_env):
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_test_env.domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def children(ros_test_env):
+    """``children.start(argv, name=...)``; all are stopped (SIGINT, SIGTERM, SIGKILL) and
+    reaped at teardown."""
+    class Children(list):
+        def start(self, argv, **kwargs):
+            proc = ros_test_env.start(argv, **kwargs)
+            self.append(proc)
+            return proc
+
+    procs = Children()
+    try:
+        yield procs
+    finally:
+        for proc in reversed(procs):
+            proc.stop()
+
+
+@pytest.fixture
+def sink(ros_context):
+    s = Sink(ros_context)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+@pytest.fixture
+def sink_with_inputs(ros_context):
+    s = Sink(ros_context, inputs=True)
+    try:
+        yield s
+    finally:
+        s.close()
