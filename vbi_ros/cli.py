@@ -1,7 +1,7 @@
 """The ``vbi`` command: parses arguments, calls library functions, prints.
 
     vbi simulate SCENARIO --out DIR     run a scenario file (or a name in config/scenarios)
-    vbi demo [--scenario NAME] [--out DIR]
+    vbi demo [--scenario NAME] [--out DIR]  the whole suite on the simulated rig
     vbi rig show [RIG.yaml]             derived properties of the rig description
     vbi modes [RIG.yaml] [--out DIR]    frequencies and a PNG of the mode shapes
     vbi update RIG.yaml --measured f1,...,fn [--fit P,...] [--out FILE] [--json]
@@ -68,14 +68,9 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    print("vbi demo: offline simulation of the thesis's Test 2 (one car, v0 = 1.171 m/s, "
-          "a = -0.07137 m/s^2) on the rig model")
-    return cmd_simulate(argparse.Namespace(scenario=args.scenario, out=args.out))
-
-
 # Sub-commands implemented next to their library code: name -> (module, function, help).
 DELEGATED = {
+    "demo": ("vbi_ros.sim.demo", "demo_command", "the simulated rig end to end: devices, drivers, predictor, recorder, report"),
     "rig": ("vbi_ros.rig.cli", "rig_show_command", "rig description: vbi rig show [RIG.yaml]"),
     "modes": ("vbi_ros.rig.cli", "modes_command", "natural frequencies and mode-shape PNG of the rig"),
     "update": ("vbi_ros.rig.cli", "update_command", "fit rig parameters to measured frequencies"),
@@ -108,10 +103,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario YAML file, or a name in config/scenarios")
     s.add_argument("--out", default="out", help="output directory (default: out)")
     s.set_defaults(func=cmd_simulate)
-    d = sub.add_parser("demo", help="run the demo scenario end to end")
-    d.add_argument("--scenario", default="one_car_low_speed")
-    d.add_argument("--out", default="demo_out")
-    d.set_defaults(func=cmd_demo)
     for name, (_, _, help_text) in DELEGATED.items():
         sub.add_parser(name, help=help_text, add_help=False)
     return p

@@ -72,6 +72,14 @@ def build_report(bag_dir: str, out_dir: str, rig_path: Optional[str] = None, spa
                 k = int(np.argmin(d)) if d.size and np.min(d) < 1e-3 else None
             if k is not None:
                 pred_cols[j] = align(meas.t, data.prediction.values[:, k], data.prediction.t, data.prediction.values[:, k])
+    # the plotted window: from shortly before the car is seen (speed samples or events) on
+    t_lo = 0.0
+    starts = []
+    if data.speed is not None and data.speed.t.size:
+        starts.append(float(data.speed.t[0]))
+    starts += [e["t"] for e in data.events if e["event"] in (1, 2)]
+    if starts:
+        t_lo = max(0.0, min(starts) - t0 - 0.5)
     results: List[dict] = []
     for j, name in enumerate(meas.names):
         if j in pred_cols:
@@ -88,7 +96,8 @@ def build_report(bag_dir: str, out_dir: str, rig_path: Optional[str] = None, spa
         ax.grid(alpha=0.3)
         if j == 0:
             ax.legend(loc="upper right", fontsize=8)
-    axes[-1, 0].set_xlabel(f"Time since first sample (s)")
+    axes[-1, 0].set_xlabel("Time since first sample (s)")
+    axes[-1, 0].set_xlim(t_lo, t[-1])
     axes[0, 0].set_title("Plate displacement: measured and predicted (upward positive)")
     fig.tight_layout()
     paths = {"displacement": os.path.join(out_dir, "displacement.png")}
@@ -102,6 +111,7 @@ def build_report(bag_dir: str, out_dir: str, rig_path: Optional[str] = None, spa
             axes[j, 0].set_ylabel(f"{name}\nres. (mm)")
             axes[j, 0].grid(alpha=0.3)
         axes[-1, 0].set_xlabel("Time since first sample (s)")
+        axes[-1, 0].set_xlim(t_lo, t[-1])
         axes[0, 0].set_title("Residual: predicted minus measured")
         fig.tight_layout()
         paths["residuals"] = os.path.join(out_dir, "residuals.png")
@@ -118,13 +128,15 @@ def build_report(bag_dir: str, out_dir: str, rig_path: Optional[str] = None, spa
         rejected = ~ok
         for car, e in est.items():
             vv = e["v0"] + e["a"] * (data.speed.t - e["t_ref"])
-            sd = np.nanstd((v - vv)[ok]) if np.any(ok) else 0.0
+            res = (v - vv)[ok & np.isfinite(v)]
+            sd = 1.4826 * np.median(np.abs(res - np.median(res))) if res.size else 0.0   # robust (MAD)
             rejected |= ok & (np.abs(v - vv) > max(3 * sd, 1e-3))
             tt = np.linspace(ts[0], ts[-1], 200)
             ax.plot(tt, e["v0"] + e["a"] * (tt + t0 - e["t_ref"]), lw=1.5,
                     label=f"car {car}: v = {e['v0']:.4f} + ({e['a']:.5f}) (t - t_ref) m/s")
         ax.plot(ts[rejected & np.isfinite(v)], v[rejected & np.isfinite(v)], "x", ms=3, color="tab:red",
-                label="rejected (status or outside 3 sigma of the estimate)")
+                label="rejected (status, or beyond 3 robust sigma of the estimate)")
+        ax.set_xlim(max(t_lo, float(ts[0]) - 0.5), float(ts[-1]) + 0.5)
         ax.set_xlabel("Time since first displacement sample (s)")
         ax.set_ylabel("Car speed (m/s)")
         finite = v[ok & np.isfinite(v)]
@@ -160,10 +172,17 @@ def build_report(bag_dir: str, out_dir: str, rig_path: Optional[str] = None, spa
         spectra[name] = {}
         for ax, (label, sel) in zip(axes[:, 0], parts.items()):
             x = y[sel, j]
-            if np.sum(np.isfinite(x)) < 64:
+            fin = np.flatnonzero(np.isfinite(x))
+            if fin.size < 64:
                 ax.set_title(f"{name}: {label}: too short")
                 continue
-            spec = amplitude_spectrum(x, fs, zero_pad_to=4.0, max_gap=50)
+            x = x[fin[0]:fin[-1] + 1]          # leading / trailing invalid samples are not data
+            try:
+                spec = amplitude_spectrum(x, fs, zero_pad_to=4.0, max_gap=int(0.05 * fs))
+            except ValueError as exc:          # a long gap inside the part
+                ax.set_title(f"{name}: {label}: {str(exc)[:60]}")
+                spectra[name][label] = {"error": str(exc)}
+                continue
             fr = (0.2, min(120.0, fs / 2)) if label != "free vibration" else (5.0, min(120.0, fs / 2))
             peaks = find_peaks(spec, n=8, f_range=fr)
             plot_spectrum(spec, peaks, marks=marks if label != "free vibration" else None,

@@ -1,0 +1,175 @@
+"""`vbi demo`: the whole suite on the simulated rig, end to end, in one command.
+
+1. the run is precomputed (the rig model, cached) and `vbi sim-rig` starts the emulated
+   devices: one optoNCDT per sensor on a pseudo-terminal and the vibrometer's voltage on a
+   Modbus TCP server, with the run starting after a delay;
+2. the drivers start in hardware mode against them (serial and Modbus: the rig's code), the
+   predictor and the recorder start; the demo waits until every node is in the graph and the
+   measurement topics have publishers (conditions, not sleeps);
+3. when the run and its free vibration are over, every process is stopped (SIGINT, exit
+   codes checked), Fast DDS shared memory is cleaned, and `vbi report` turns the bag into
+   figures and a summary.
+
+Everything runs in its own ROS domain with localhost-only discovery. Output: DIR/bag (the
+rosbag2 bag), DIR/report (figures, summary.md), DIR/logs (one log per process).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional
+
+NODES = ("displacement_driver", "vibrometer_driver", "predictor", "recorder")
+TOPICS = ("/rig/displacement", "/rig/vibrometer/speed")
+
+
+def _exe(name: str) -> str:
+    """A console script of this installation (next to the running interpreter)."""
+    cand = os.path.join(os.path.dirname(sys.executable), name)
+    return cand if os.path.exists(cand) else (shutil.which(name) or name)
+
+
+def _case(scenario_file: str) -> str:
+    import yaml
+    with open(scenario_file, encoding="utf-8") as fh:
+        veh = yaml.safe_load(fh)["vehicles"]
+    if any("follows" in v for v in veh):
+        return "connected"
+    return "separate" if len(veh) > 1 else "one"
+
+
+def _wait_graph(env_vars: Dict[str, Optional[str]], timeout: float, children) -> None:
+    """Wait until the four nodes exist and the measurement topics have publishers."""
+    import rclpy
+    from rclpy.context import Context
+
+    saved = {k: os.environ.get(k) for k in env_vars}
+    for k, v in env_vars.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node("vbi_demo_watch", context=ctx)
+        deadline = time.monotonic() + timeout
+        while True:
+            names = {n for n, _ in node.get_node_names_and_namespaces()}
+            pubs = {t: node.count_publishers(t) for t in TOPICS}
+            if set(NODES) <= names and all(pubs.values()):
+                break
+            for c in children:
+                if c.poll() is not None:
+                    raise RuntimeError(f"{c.name} exited early (code {c.returncode}):\n{c.output(tail=3000)}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"nodes not up after {timeout:.0f} s: have {sorted(names)}, publishers {pubs}")
+            time.sleep(0.2)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def run_demo(scenario: str = "one_car_low_speed", out_dir: str = "demo_out", start_delay: float = 20.0,
+             quiet: bool = False) -> Dict[str, object]:
+    from ..paths import config_dir, scenario_path
+    from ..reports.report import build_report
+    from ..testing.ros_env import RosTestEnv, fastdds_shm_clean
+    from . import rig as simrig
+
+    def say(msg):
+        if not quiet:
+            print(f"vbi demo: {msg}", flush=True)
+
+    out = Path(out_dir).resolve()
+    for sub in ("bag", "report", "logs"):
+        shutil.rmtree(out / sub, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    path = scenario_path(scenario)
+    say(f"scenario {scenario} ({path}); precomputing the run on the rig model")
+    pb = simrig.build_playback(path, seed=0, cache=True)
+    duration = start_delay + pb.t_end + 2.0
+    cfg = config_dir()
+    env = RosTestEnv(root=out / "logs", keep=True)
+    fastdds_shm_clean()
+    children: List = []
+    t_start = time.monotonic()
+    try:
+        params = out / "logs" / "drivers_sim.yaml"
+        sim = env.start([_exe("vbi"), "sim-rig", "--scenario", path, "--params-out", str(params), "--autostart",
+                         "--start-delay", str(start_delay), "--duration", f"{duration:.2f}"], name="sim-rig")
+        children.append(sim)
+        deadline = time.monotonic() + 60
+        while not params.exists():
+            if sim.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"vbi sim-rig did not start:\n{sim.output(tail=3000)}")
+            time.sleep(0.1)
+        say(f"emulated devices up; run t = 0 in {start_delay:.0f} s, {pb.t_end:.1f} s of run")
+        children.append(env.start([_exe("recorder"), "--ros-args", "--params-file", os.path.join(cfg, "recorder.yaml"),
+                                   "-p", f"output_dir:={out / 'bag'}", "-p", "split_on_run_events:=false"],
+                                  name="recorder"))
+        from ..rig.scenarios import RUNS
+        rig_cfg = RUNS[scenario][1] if scenario in RUNS else ""   # the configuration the run was made on
+        children.append(env.start([_exe("predictor"), "--ros-args", "--params-file",
+                                   os.path.join(cfg, "predictor.yaml"), "-p", f"case:={_case(path)}",
+                                   "-p", f"rig_configuration:={rig_cfg}"], name="predictor"))
+        for drv in ("displacement_driver", "vibrometer_driver"):
+            children.append(env.start([_exe(drv), "--ros-args", "--params-file", str(params)], name=drv))
+        _wait_graph(env.variables(), timeout=max(5.0, start_delay - 2.0), children=children)
+        say(f"drivers, predictor and recorder up after {time.monotonic() - t_start:.1f} s; running")
+        sim.popen.wait(timeout=duration + 60)
+        codes = {}
+        for c in reversed(children[1:]):          # drivers and predictor first, recorder last
+            if c.name == "recorder":
+                continue
+            codes[c.name] = c.stop()
+        rec = [c for c in children if c.name == "recorder"][0]
+        codes["recorder"] = rec.stop(sigint_timeout=15.0)
+        codes["sim-rig"] = sim.returncode
+        bad = {k: v for k, v in codes.items() if v != 0}
+        if bad:
+            raise RuntimeError(f"processes did not exit cleanly: {bad}; logs in {out / 'logs'}")
+    finally:
+        for c in children:
+            c.stop()
+        fastdds_shm_clean()
+        env.close()
+    bags = sorted(p.parent for p in (out / "bag").glob("*/metadata.yaml"))
+    if not bags:
+        raise RuntimeError(f"no bag was written into {out / 'bag'}")
+    bag = max(bags, key=lambda p: sum(f.stat().st_size for f in p.glob("*.mcap")))
+    say(f"stopped cleanly after {time.monotonic() - t_start:.1f} s; reporting")
+    summary = build_report(str(bag), str(out / "report"))
+    return {"bag": str(bag), "report": str(out / "report"), "summary": summary, "logs": str(out / "logs")}
+
+
+def demo_command(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="vbi demo", description="the simulated rig end to end")
+    ap.add_argument("--scenario", default="one_car_low_speed")
+    ap.add_argument("--out", default="demo_out")
+    ap.add_argument("--start-delay", type=float, default=20.0,
+                    help="s between the devices starting and the car reaching the plate")
+    args = ap.parse_args(argv)
+    try:
+        res = run_demo(args.scenario, args.out, args.start_delay)
+    except (RuntimeError, OSError, ValueError) as exc:
+        print(f"vbi demo: error: {exc}", file=sys.stderr)
+        return 1
+    s = res["summary"]
+    for r in s["sensors"]:
+        print(f"  {r['name']:8s} RMS error {100 * r['rms_error_rel_peak']:5.2f} % of peak, "
+              f"correlation {r['correlation']:.4f}, lag {1e3 * r['lag_s']:6.1f} ms")
+    print(f"wrote bag     {res['bag']}")
+    print(f"wrote report  {res['report']}/summary.md and " + ", ".join(
+        os.path.basename(p) for p in s["figures"].values() if str(p).endswith(".png")))
+    print(f"logs          {res['logs']}")
+    return 0
