@@ -13,7 +13,7 @@ import argparse
 import json
 import os
 import sys
-from typing import List, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -70,9 +70,7 @@ def spectrum_command(argv: Optional[Sequence[str]] = None) -> int:
         marks = {}
         v0 = (summary.get("initial_speed_m_s") or [None])[0]
         if v0:
-            span = 0.9 if not summary.get("points") else None
-            span = span or float(np.diff(sorted(summary["points"]))[0]) if len(summary.get("points", [])) > 1 else 0.9
-            marks["f_d = v/(2l)"] = float(driving_frequency(v0, span))
+            marks["f_d = v/(2l)"] = float(driving_frequency(v0, summary.get("span_length_m", 0.9)))
         out = args.out or os.path.join(args.source if os.path.isdir(args.source) else os.path.dirname(args.source),
                                        f"spectrum_{args.column}_{args.part}.png")
         plot_spectrum(spec, peaks, marks=marks, title=f"{args.column} ({args.part})", path=out, f_range=f_range)

@@ -68,6 +68,7 @@ def summarise(sc: Scenario, res: Result, w: np.ndarray) -> Dict[str, Any]:
         "scheme": sc.settings.scheme,
         "mean_iterations_per_step": float(np.mean(res.iterations[1:])) if sc.settings.scheme == "iterative" else None,
         "critical_speed_m_s": float(vcr),
+        "span_length_m": float(span),
         "initial_speed_m_s": v0,
         "speed_ratio": [None if v is None else float(v / vcr) for v in v0],
         "mass_ratio_structure": [float(mass_ratio(m, sc.structure.rhoA * sc.structure.length)) for m in masses],

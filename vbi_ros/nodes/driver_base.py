@@ -61,7 +61,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
-import signal
 import threading
 import time
 import traceback
@@ -1000,45 +999,13 @@ def make_driver_class(role: str, msg_type: Any, fill_message: Callable[..., Any]
 # ============================================================================== main loop
 
 def run_driver(make_node: Callable[[], Any], args: Optional[Sequence[str]] = None) -> int:
-    """The process of a driver: init, spin until SIGINT/SIGTERM, clean shutdown, exit 0.
+    """The process of a driver (see vbi_ros/nodes/process.py): autostart if asked, spin until
+    SIGINT/SIGTERM, close the devices, exit 0."""
+    from .process import run_node
 
-    The notes' pattern: rclpy's own signal handlers off, ours set an event, a
-    ``spin_once(0.1)`` loop, then destroy the node and ``try_shutdown``.
-    """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    def stop(node, executor) -> int:  # noqa: ARG001
+        node.shutdown_driver()
+        return 0
 
-    stop = threading.Event()
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=list(args) if args is not None else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        node = make_node()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if not stop.is_set():
-            node.autostart()
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        code = 1
-    finally:
-        if node is not None:
-            try:
-                node.shutdown_driver()
-            except Exception:  # noqa: BLE001
-                traceback.print_exc()
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return code
+    return run_node("driver", make_node, args, on_start=lambda node: node.autostart(), on_stop=stop,
+                    on_crash=lambda node: node.shutdown_driver())

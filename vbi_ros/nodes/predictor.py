@@ -28,9 +28,7 @@ from __future__ import annotations
 import array
 import collections
 import math
-import signal
 import sys
-import threading
 import time
 import traceback
 from typing import Any, Deque, List, Optional, Sequence
@@ -291,45 +289,11 @@ def make_node_class():
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Console entry point: init, spin until SIGINT/SIGTERM, clean shutdown."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    """Console entry point: init, spin until SIGINT/SIGTERM, clean shutdown (exit 2 on an
+    invalid parameter or an unreadable rig file)."""
+    from .process import run_node
 
-    stop = threading.Event()
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=list(args) if args is not None else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        try:
-            node = make_node_class()()
-        except ConfigError as exc:
-            print(f"{NODE_NAME}: invalid parameter: {exc}", file=sys.stderr)
-            return 2
-        except (ValueError, OSError) as exc:   # rig file, cars
-            print(f"{NODE_NAME}: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return code
-
+    return run_node(NODE_NAME, make_node_class(), args, startup_errors=(ConfigError, ValueError, OSError))
 
 if __name__ == "__main__":
     sys.exit(main())

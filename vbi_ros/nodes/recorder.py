@@ -50,9 +50,7 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 import traceback
 from pathlib import Path
@@ -786,55 +784,22 @@ def recorder_class():
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:
-    """The process: init, spin until SIGINT/SIGTERM, drain, close the bag, exit."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    """The process: init, spin until SIGINT/SIGTERM, drain, close the bag, exit (3 when the
+    recording failed, e.g. a full disk)."""
+    from .process import run_node
 
-    stop = threading.Event()
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=list(args) if args is not None else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        try:
-            node = recorder_class()()
-        except RecorderParameterError as exc:
-            print(f"recorder: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+    def stop(node, executor) -> int:
+        import rclpy
         # take what the DDS queues still hold (bounded), then close the bag
         deadline = time.monotonic() + 0.3
         while time.monotonic() < deadline and rclpy.ok():
             executor.spin_once(timeout_sec=0.02)
         node.finish()
-        if node.session.failure:
-            code = 3
         node.get_logger().info(f"stopped; bags: {', '.join(map(str, node.session.bags))}")
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        code = 1
-        if node is not None:
-            try:
-                node.session.close()
-            except Exception:  # noqa: BLE001
-                pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return code
+        return 3 if node.session.failure else 0
 
+    return run_node("recorder", recorder_class(), args, startup_errors=(RecorderParameterError,),
+                    on_stop=stop, on_crash=lambda node: node.session.close())
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -28,7 +28,6 @@ without rosbag2.
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import time
@@ -360,52 +359,19 @@ def replay_class():
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
     from vbi_ros.bags.errors import BagError
 
-    stop = threading.Event()
+    from .process import run_node
 
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=list(args) if args is not None else None,
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        try:
-            node = replay_class()()
-        except (ReplayParameterError, BagError, OSError) as exc:
-            print(f"replay: {exc}", file=sys.stderr)
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.start()
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-            if node.done.is_set() and node.cfg["exit_when_done"]:
-                break
+    def stop(node, executor) -> int:  # noqa: ARG001
         node.stop()
-        if node.error:
-            code = 1
-        node.get_logger().info(f"published {node.published} messages in {node.passes} "
-                               "pass(es)")
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        code = 1
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    return code
+        node.get_logger().info(f"published {node.published} messages in {node.passes} pass(es)")
+        return 1 if node.error else 0
 
+    return run_node("replay", replay_class(), args, startup_errors=(ReplayParameterError, BagError, OSError),
+                    period=0.05, on_start=lambda node: node.start(),
+                    keep_running=lambda node: not (node.done.is_set() and node.cfg["exit_when_done"]),
+                    on_stop=stop, on_crash=lambda node: node.stop())
 
 if __name__ == "__main__":
     sys.exit(main())
