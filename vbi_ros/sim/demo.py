@@ -43,9 +43,12 @@ def _case(scenario_file: str) -> str:
 
 
 def _wait_graph(env_vars: Dict[str, Optional[str]], timeout: float, children) -> None:
-    """Wait until the four nodes exist and the measurement topics have publishers."""
+    """Wait until the four nodes exist, the measurement topics have publishers and the
+    predictor reports on /diagnostics (it does so once its model is built and compiled)."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
 
     saved = {k: os.environ.get(k) for k in env_vars}
     for k, v in env_vars.items():
@@ -57,18 +60,26 @@ def _wait_graph(env_vars: Dict[str, Optional[str]], timeout: float, children) ->
     rclpy.init(context=ctx)
     try:
         node = rclpy.create_node("vbi_demo_watch", context=ctx)
+        reporting = set()
+        node.create_subscription(DiagnosticArray, "/diagnostics",
+                                 lambda m: reporting.update(st.name for st in m.status), 50)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
         deadline = time.monotonic() + timeout
         while True:
+            executor.spin_once(timeout_sec=0.2)
             names = {n for n, _ in node.get_node_names_and_namespaces()}
             pubs = {t: node.count_publishers(t) for t in TOPICS}
-            if set(NODES) <= names and all(pubs.values()):
+            ready = any(n.endswith(": predictor") for n in reporting)
+            if set(NODES) <= names and all(pubs.values()) and ready:
                 break
             for c in children:
                 if c.poll() is not None:
                     raise RuntimeError(f"{c.name} exited early (code {c.returncode}):\n{c.output(tail=3000)}")
             if time.monotonic() > deadline:
-                raise RuntimeError(f"nodes not up after {timeout:.0f} s: have {sorted(names)}, publishers {pubs}")
-            time.sleep(0.2)
+                raise RuntimeError(f"nodes not ready after {timeout:.0f} s: have {sorted(names)}, "
+                                   f"publishers {pubs}, predictor reporting: {ready}")
+        executor.shutdown(timeout_sec=0.5)
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
@@ -77,6 +88,16 @@ def _wait_graph(env_vars: Dict[str, Optional[str]], timeout: float, children) ->
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _warm_kernel() -> None:
+    """Compile the stepping kernel once here (numba caches it on disk), so the predictor
+    starts in seconds rather than spending its first 20-30 s compiling."""
+    from ..model import simulate
+    from ..model.scenario import example_scenario
+    sc = example_scenario()
+    sc["solver"]["t_end"] = 0.01
+    simulate(sc)
 
 
 def run_demo(scenario: str = "one_car_low_speed", out_dir: str = "demo_out", start_delay: float = 20.0,
@@ -97,6 +118,9 @@ def run_demo(scenario: str = "one_car_low_speed", out_dir: str = "demo_out", sta
     path = scenario_path(scenario)
     say(f"scenario {scenario} ({path}); precomputing the run on the rig model")
     pb = simrig.build_playback(path, seed=0, cache=True)
+    t_warm = time.monotonic()
+    _warm_kernel()
+    say(f"model kernel ready in {time.monotonic() - t_warm:.1f} s")
     duration = start_delay + pb.t_end + 2.0
     cfg = config_dir()
     env = RosTestEnv(root=out / "logs", keep=True)
@@ -165,6 +189,10 @@ def demo_command(argv: Optional[List[str]] = None) -> int:
         print(f"vbi demo: error: {exc}", file=sys.stderr)
         return 1
     s = res["summary"]
+    if not s["sensors"]:
+        print(f"vbi demo: error: the bag {res['bag']} holds no prediction to compare "
+              f"(see the predictor's log in {res['logs']})", file=sys.stderr)
+        return 1
     for r in s["sensors"]:
         print(f"  {r['name']:8s} RMS error {100 * r['rms_error_rel_peak']:5.2f} % of peak, "
               f"correlation {r['correlation']:.4f}, lag {1e3 * r['lag_s']:6.1f} ms")
