@@ -12,17 +12,6 @@ import pytest
 
 from vbi_ros.testing import ros_env
 
-@pytest.fixture(scope="session")
-def ros_test_env():
-    ros_env.require_ros()
-    env = ros_env.RosTestEnv()
-    ros_env.fastdds_shm_clean()
-    env.apply()
-    try:
-        yield env
-    finally:
-        env.close()
-        ros_env.fastdds_shm_clean()
 
 
 @pytest.fixture(scope="module")

@@ -7,22 +7,10 @@ from __future__ import annotations
 
 import pytest
 
-from vbi_ros.testing import ros_env
 
 from predictor_ros_helpers import Sink
 
 
-@pytest.fixture(scope="session")
-def ros_test_env():
-    ros_env.require_ros()
-    env = ros_env.RosTestEnv()
-    ros_env.fastdds_shm_clean()
-    env.apply()
-    try:
-        yield env
-    finally:
-        env.close()
-        ros_env.fastdds_shm_clean()
 
 
 @pytest.fixture(scope="module")

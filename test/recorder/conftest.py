@@ -13,24 +13,12 @@ from pathlib import Path
 
 import pytest
 
-from vbi_ros.testing import ros_env
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 sys.path.insert(0, str(HERE))          # rig_messages, rig_publisher, recorder_helpers
 
 
-@pytest.fixture(scope="session")
-def ros_test_env():
-    ros_env.require_ros()
-    env = ros_env.RosTestEnv()
-    ros_env.fastdds_shm_clean()
-    env.apply()
-    try:
-        yield env
-    finally:
-        env.close()
-        ros_env.fastdds_shm_clean()
 
 
 @pytest.fixture

@@ -26,18 +26,6 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     tr.write_line(f"Set {ros_env.REQUIRE_ROS_ENV}=1 to make this an error (CI does).", red=True)
 
 
-@pytest.fixture(scope="session")
-def ros_test_env():
-    """The run's isolated graph, applied to os.environ of this process for the session."""
-    ros_env.require_ros()
-    env = ros_env.RosTestEnv()
-    ros_env.fastdds_shm_clean()
-    env.apply()
-    try:
-        yield env
-    finally:
-        env.close()
-        ros_env.fastdds_shm_clean()
 
 
 @pytest.fixture
