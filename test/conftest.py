@@ -24,3 +24,21 @@ def ros_test_env():
     finally:
         env.close()
         ros_env.fastdds_shm_clean()
+
+
+@pytest.fixture
+def ros_context(ros_test_env):
+    """An initialised rclpy Context of its own for one test."""
+    with ros_env.rclpy_context(ros_test_env.domain_id) as context:
+        yield context
+
+
+@pytest.fixture
+def ros_executor(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield executor
+    finally:
+        executor.shutdown(timeout_sec=1.0)

@@ -7,24 +7,18 @@ from __future__ import annotations
 
 import pytest
 
-
 from predictor_ros_helpers import Sink
+
+from vbi_ros.testing import ros_env
 
 
 
 
 @pytest.fixture(scope="module")
 def ros_context(ros_test_env):
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_test_env.domain_id,
-               signal_handler_options=SignalHandlerOptions.NO)
-    try:
+    """One rclpy Context per test module (the probes live across a module's tests)."""
+    with ros_env.rclpy_context(ros_test_env.domain_id) as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture

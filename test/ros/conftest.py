@@ -28,30 +28,6 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
 
 
 
-@pytest.fixture
-def ros_context(ros_test_env):
-    """An initialised rclpy Context of its own (rclpy.init can run once per process only)."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_test_env.domain_id,
-               signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        yield context
-    finally:
-        rclpy.try_shutdown(context=context)
-
-
-@pytest.fixture
-def ros_executor(ros_context):
-    from rclpy.executors import SingleThreadedExecutor
-
-    executor = SingleThreadedExecutor(context=ros_context)
-    try:
-        yield executor
-    finally:
-        executor.shutdown(timeout_sec=1.0)
 
 
 @pytest.fixture

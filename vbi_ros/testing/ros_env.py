@@ -568,3 +568,18 @@ def msg_constants(msg_type: type) -> Dict[str, Any]:
         if name.endswith("__constants") and isinstance(value, dict):
             return dict(value)
     return {}
+
+
+@contextlib.contextmanager
+def rclpy_context(domain_id: int):
+    """An initialised rclpy Context of its own (``rclpy.init`` runs once per process only on
+    the default context), without rclpy's signal handlers; shut down on exit."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
