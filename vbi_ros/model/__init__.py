@@ -1,6 +1,7 @@
 """Physics core: modal bases, vehicles, the Newmark solver, closed forms, metrics.
 
-Plain numpy/scipy; never imports rclpy. Entry points:
+numpy and scipy (numba, when installed, compiles the stepping kernel; without it the same
+code runs uncompiled); never imports rclpy. Entry points:
 
 * ``simulate(scenario) -> RunResult``  (a scenario path, dict or :class:`Scenario`)
 * ``Simulation``                        (step-by-step API the live predictor drives)
