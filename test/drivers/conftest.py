@@ -25,18 +25,11 @@ def ros_context(ros_test_env):
 def children(ros_test_env):
     """``children.start(argv, name=...)``; all are stopped (SIGINT, SIGTERM, SIGKILL) and
     reaped at module teardown."""
-    class Children(list):
-        def start(self, argv, **kwargs):
-            proc = ros_test_env.start(argv, **kwargs)
-            self.append(proc)
-            return proc
-
-    procs = Children()
+    procs = ros_env.ChildGroup(ros_test_env)
     try:
         yield procs
     finally:
-        for proc in reversed(procs):
-            proc.stop()
+        procs.stop_all()
 
 
 class Probe:

@@ -632,6 +632,8 @@ def step_core(KqT, CqT, MvT, B, axf, axi, nodes, W, D, par, PsT, PvT, wk, wit, w
     total_its = 0
     n_sub = 0
     while True:
+        # the scheme dispatch is written out at both solve sites on purpose: a shared njit
+        # helper measured ~8 % slower per step (6.9 -> 7.5 ms for the rig crossing)
         if iterative:
             its = solve_iterative(KqT, CqT, MvT, B, axf, axi, nodes, W, D, par, PsT, PvT, wk, wit,
                                   sy, sv, sa, t1, x1, t1 - st, contact, ty, tv, ta, phi1, P1)

@@ -583,3 +583,21 @@ def rclpy_context(domain_id: int):
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+class ChildGroup(list):
+    """Children started in one test graph: ``start(argv, name=...)``; :meth:`stop_all`
+    stops (SIGINT, SIGTERM, SIGKILL) and reaps them, newest first."""
+
+    def __init__(self, env: "RosTestEnv") -> None:
+        super().__init__()
+        self.env = env
+
+    def start(self, argv: Sequence[str], **kwargs: Any) -> "ChildProcess":
+        proc = self.env.start(argv, **kwargs)
+        self.append(proc)
+        return proc
+
+    def stop_all(self) -> None:
+        for proc in reversed(self):
+            proc.stop()
